@@ -1,0 +1,75 @@
+"""The MuJoCo model of the vaulter, with its parameters set from the anthropometry.
+
+`models/vaulter.xml` holds the structure (bodies, joints, sites, camera, scene); the
+numbers that vary with the vaulter (masses, inertias, lengths) are written through
+`mujoco.MjSpec`, never by editing XML text.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import functools  # noqa: E402
+import pathlib  # noqa: E402
+
+import mujoco  # noqa: E402
+
+from mjvault.anthropometry import Segments  # noqa: E402
+
+# Names of the degrees of freedom, in qpos/qvel order.
+DOF_NAMES = ("arm_x", "arm_z", "arm_angle", "shoulder", "hip")
+_INTEGRATORS = {"RK4": mujoco.mjtIntegrator.mjINT_RK4, "Euler": mujoco.mjtIntegrator.mjINT_EULER}
+
+
+def models_dir() -> pathlib.Path:
+    """Directory holding vaulter.xml: inside the installed package, else the source tree."""
+    here = pathlib.Path(__file__).resolve().parent
+    for candidate in (here / "models", here.parent / "models"):
+        if (candidate / "vaulter.xml").is_file():
+            return candidate
+    raise FileNotFoundError("vaulter.xml not found next to the mjvault package")
+
+
+def model_path() -> pathlib.Path:
+    return models_dir() / "vaulter.xml"
+
+
+@functools.cache
+def _base_xml() -> str:
+    return model_path().read_text()
+
+
+def build_spec(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "RK4"):
+    """An MjSpec of the scene with this vaulter's segment properties."""
+    spec = mujoco.MjSpec.from_file(str(model_path()))
+    spec.option.timestep = timestep_s
+    spec.option.integrator = _INTEGRATORS[integrator]
+
+    arms, trunk, legs = spec.body("arms"), spec.body("trunk"), spec.body("legs")
+    for body, mass, inertia, com_z in (
+        (arms, seg.mass_arms_kg, seg.inertia_arms_kgm2, 0.0),
+        (trunk, seg.mass_trunk_kg, seg.inertia_trunk_kgm2, -seg.l3_m),
+        (legs, seg.mass_legs_kg, seg.inertia_legs_kgm2, -seg.l5_m),
+    ):
+        body.mass = mass
+        body.inertia = [inertia, inertia, inertia]
+        body.ipos = [0.0, 0.0, com_z]
+    trunk.pos = [0.0, 0.0, -seg.l2_m]
+    legs.pos = [0.0, 0.0, -seg.trunk_length_m]
+    spec.site("hand").pos = [0.0, 0.0, seg.l1_m]
+    spec.site("feet").pos = [0.0, 0.0, -seg.leg_length_m]
+    spec.geom("arms_geom").fromto = [0.0, 0.0, seg.l1_m, 0.0, 0.0, -seg.l2_m]
+    spec.geom("trunk_geom").fromto = [0.0, 0.0, -0.05, 0.0, 0.0, -seg.trunk_length_m + 0.05]
+    spec.geom("trunk_geom").size = [seg.torso_depth_m / 2.0, 0.0, 0.0]
+    head = spec.geom("head_geom")
+    head.pos = [0.0, 0.0, seg.head_radius_m]
+    head.size = [seg.head_radius_m, 0.0, 0.0]
+    spec.geom("legs_geom").fromto = [0.0, 0.0, 0.0, 0.0, 0.0, -seg.leg_length_m + 0.04]
+    return spec
+
+
+def build_model(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "RK4"):
+    """Compiled `mujoco.MjModel` for this vaulter."""
+    return build_spec(seg, timestep_s=timestep_s, integrator=integrator).compile()

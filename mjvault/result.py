@@ -1,0 +1,119 @@
+"""Results of one simulated vault: frozen values, no IO."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+# Stop reasons (DESIGN §5.4). "released" is the only complete vault.
+STOP_RELEASED = "released"  # pole back to the release chord after maximum bend
+STOP_TIME_LIMIT = "time_limit"
+# Elastica failures end the vault with "pole_" + the elastica status.
+STOP_REASONS = (
+    STOP_RELEASED,
+    STOP_TIME_LIMIT,
+    "pole_straight",
+    "pole_pulling",
+    "pole_no_solution",
+    "pole_reverse_bend",
+)
+
+TRAJECTORY_COLUMNS = (
+    "t_s",
+    "com_x_m",
+    "com_z_m",
+    "com_vx_mps",
+    "com_vz_mps",
+    "chord_m",
+    "pole_force_N",
+    "tip_moment_Nm",
+    "torque_hand_Nm",
+    "torque_shoulder_Nm",
+    "torque_hip_Nm",
+    "power_hand_W",
+    "power_shoulder_W",
+    "power_hip_W",
+    "energy_vaulter_J",
+    "energy_pole_J",
+    "hand_x_m",
+    "hand_z_m",
+    "arm_angle_rad",
+    "shoulder_angle_rad",
+    "hip_angle_rad",
+    "arm_angvel_radps",
+    "shoulder_angvel_radps",
+    "hip_angvel_radps",
+    "pole_tip_angvel_radps",
+    "force_chord_angle_rad",
+    "base_tangent_rad",
+    "tip_tangent_rad",
+    "shoulder_z_m",
+    "hip_z_m",
+    "feet_z_m",
+    "height_objective_m",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnergyLedger:
+    """Energy balance of a vault, J (DESIGN §5.5).
+
+    residual = (vaulter_final + pole_final) − (initial + work_hand + work_shoulder + work_hip).
+    Work of the hand torque counts the rotation of the arms relative to the pole tip.
+    """
+
+    initial_J: float
+    vaulter_final_J: float
+    pole_final_J: float
+    work_hand_J: float
+    work_shoulder_J: float
+    work_hip_J: float
+
+    @property
+    def residual_J(self) -> float:
+        return (self.vaulter_final_J + self.pole_final_J) - (
+            self.initial_J + self.work_hand_J + self.work_shoulder_J + self.work_hip_J
+        )
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["residual_J"] = self.residual_J
+        return d
+
+
+@dataclasses.dataclass(frozen=True)
+class VaultResult:
+    """Outcome of `mjvault.simulate.simulate`.
+
+    height_m: max over the vault of z_com + max(v_z, 0)²/(2g) (thesis objective).
+    apex_x_m: x_com + v_x v_z / g at that instant (point-mass flight).
+    trajectory: column name -> array of shape (n_rows,), columns TRAJECTORY_COLUMNS;
+      one row per integration step plus the release instant as the last row.
+    """
+
+    height_m: float
+    apex_x_m: float
+    release_time_s: float
+    release_chord_m: float
+    min_chord_m: float
+    stop_reason: str
+    ledger: EnergyLedger
+    trajectory: dict[str, np.ndarray] = dataclasses.field(repr=False, compare=False)
+
+    @property
+    def complete(self) -> bool:
+        return self.stop_reason == STOP_RELEASED
+
+    def summary(self) -> dict:
+        """JSON-ready scalars (no trajectory)."""
+        return {
+            "height_m": self.height_m,
+            "apex_x_m": self.apex_x_m,
+            "release_time_s": self.release_time_s,
+            "release_chord_m": self.release_chord_m,
+            "min_chord_m": self.min_chord_m,
+            "stop_reason": self.stop_reason,
+            "complete": self.complete,
+            "energy": self.ledger.as_dict(),
+        }

@@ -1,0 +1,98 @@
+"""Joint torque profiles: 6th-order polynomials in time (thesis eq. 1).
+
+T(t) = A t⁶ + B t⁵ + C t⁴ + D t³ + E t² + F t + G, t in seconds from the start of the
+vault, T in N m. Three profiles: hand (T1, the moment between the pole tip and the
+arms; positive bends the pole further), shoulder (T2, positive drives the shoulder
+angle θ up, i.e. the arms forward relative to the trunk) and hip (T3, positive
+drives hip flexion ψ). These 21 coefficients are the exchange format.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+JOINTS = ("hand", "shoulder", "hip")
+N_COEFFICIENTS = 7
+
+
+class TorquesError(ValueError):
+    """An invalid torque profile. `field` names the offending key."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+@dataclasses.dataclass(frozen=True)
+class Poly6Torques:
+    """Coefficients (A..G, highest power first) of the three joint torques, N m / s^k."""
+
+    hand: tuple[float, ...] = (0.0,) * N_COEFFICIENTS
+    shoulder: tuple[float, ...] = (0.0,) * N_COEFFICIENTS
+    hip: tuple[float, ...] = (0.0,) * N_COEFFICIENTS
+
+    def __post_init__(self):
+        for name in JOINTS:
+            coeffs = getattr(self, name)
+            field = f"coefficients.{name}"
+            if isinstance(coeffs, (str, bytes)) or not hasattr(coeffs, "__len__"):
+                raise TorquesError(field, "must be a list of 7 numbers")
+            if len(coeffs) != N_COEFFICIENTS:
+                raise TorquesError(field, f"must have 7 coefficients, got {len(coeffs)}")
+            values = []
+            for i, c in enumerate(coeffs):
+                if isinstance(c, bool) or not isinstance(c, (int, float)):
+                    raise TorquesError(f"{field}[{i}]", f"must be a number, got {c!r}")
+                if not math.isfinite(c):
+                    raise TorquesError(f"{field}[{i}]", f"must be finite, got {c!r}")
+                values.append(float(c))
+            object.__setattr__(self, name, tuple(values))
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        """(T1, T2, T3) in N m at time t (Horner; plain floats for the step loop)."""
+        return (_horner(self.hand, t), _horner(self.shoulder, t), _horner(self.hip, t))
+
+    def as_vector(self) -> tuple[float, ...]:
+        """The 21 coefficients, hand then shoulder then hip, each A..G."""
+        return self.hand + self.shoulder + self.hip
+
+    @classmethod
+    def from_vector(cls, x) -> "Poly6Torques":
+        x = [float(v) for v in x]
+        if len(x) != 3 * N_COEFFICIENTS:
+            raise TorquesError("coefficients", f"need 21 values, got {len(x)}")
+        return cls(tuple(x[0:7]), tuple(x[7:14]), tuple(x[14:21]))
+
+    def to_json_dict(self) -> dict:
+        return {"basis": "poly6", "coefficients": {j: list(getattr(self, j)) for j in JOINTS}}
+
+    @classmethod
+    def from_json_dict(cls, data) -> "Poly6Torques":
+        """Parse the TORQUES.json structure; errors name the offending field."""
+        if not isinstance(data, dict):
+            raise TorquesError("torques", "must be a JSON object")
+        unknown = set(data) - {"basis", "coefficients"}
+        if unknown:
+            raise TorquesError(sorted(unknown)[0], "unknown key")
+        if data.get("basis") != "poly6":
+            raise TorquesError("basis", f"must be \"poly6\", got {data.get('basis')!r}")
+        coeffs = data.get("coefficients")
+        if not isinstance(coeffs, dict):
+            raise TorquesError("coefficients", "must be an object with hand, shoulder, hip")
+        unknown = set(coeffs) - set(JOINTS)
+        if unknown:
+            raise TorquesError(f"coefficients.{sorted(unknown)[0]}", "unknown joint")
+        for j in JOINTS:
+            if j not in coeffs:
+                raise TorquesError(f"coefficients.{j}", "missing")
+            if not isinstance(coeffs[j], list):
+                raise TorquesError(f"coefficients.{j}", "must be a list of 7 numbers")
+        return cls(*(tuple(coeffs[j]) for j in JOINTS))
+
+
+def _horner(c, t):
+    return ((((((c[0] * t + c[1]) * t + c[2]) * t + c[3]) * t + c[4]) * t + c[5]) * t) + c[6]
+
+
+ZERO = Poly6Torques()
