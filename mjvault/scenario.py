@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 
 POSTURES = ("realistic", "thesis_table2")
 INTEGRATORS = ("RK4", "Euler")
@@ -64,7 +65,7 @@ class Scenario:
                 continue
             if value is None and f.name == "initial_energy_J":
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise ScenarioError(f.name, f"must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ScenarioError(f.name, f"must be finite, got {value!r}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 
 JOINTS = ("hand", "shoulder", "hip")
 N_COEFFICIENTS = 7
@@ -42,7 +43,7 @@ class Poly6Torques:
                 raise TorquesError(field, f"must have 7 coefficients, got {len(coeffs)}")
             values = []
             for i, c in enumerate(coeffs):
-                if isinstance(c, bool) or not isinstance(c, (int, float)):
+                if isinstance(c, bool) or not isinstance(c, numbers.Real):
                     raise TorquesError(f"{field}[{i}]", f"must be a number, got {c!r}")
                 if not math.isfinite(c):
                     raise TorquesError(f"{field}[{i}]", f"must be finite, got {c!r}")

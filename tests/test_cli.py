@@ -1,0 +1,430 @@
+"""The `mjvault` command line, run as a real subprocess, and the files it writes."""
+
+import csv
+import dataclasses
+import importlib.util
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mjvault
+from mjvault import cli, io
+from mjvault.result import TRAJECTORY_COLUMNS, EnergyLedger, VaultResult
+from mjvault.scenario import BENCHMARK
+from mjvault.torques import Poly6Torques
+
+REPO = Path(__file__).resolve().parents[1]
+BENCHMARK_TOML = REPO / "optimize" / "benchmark.toml"
+# The subprocess imports the same mjvault as this test session (installed or source tree).
+PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])
+BENCHMARK_POLE = ["--length", "4.57", "--stiffness", "2522"]
+
+# Modules of the real simulation still being written; the guard goes once they exist.
+_PENDING = [
+    m
+    for m in ("mjvault.simulate", "mjvault.elastica", "mjvault.poletable")
+    if importlib.util.find_spec(m) is None
+]
+needs_simulate = pytest.mark.skipif(
+    bool(_PENDING), reason=f"the real simulation needs {', '.join(_PENDING)}, not written yet"
+)
+
+
+def run(*args, cwd):
+    env = {k: v for k, v in os.environ.items() if k != "MJVAULT_DEBUG"}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [PACKAGE_PARENT, env.get("PYTHONPATH")]))
+    return subprocess.run(
+        [sys.executable, "-m", "mjvault", *map(str, args)],
+        check=False,
+        cwd=cwd,
+        env=env,
+        stdin=subprocess.DEVNULL,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def assert_usage_error(proc, field):
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("mjvault: ")
+    assert field in lines[0], lines[0]
+    assert proc.stdout == ""
+
+
+def write_torques(path, data):
+    path.write_text(data if isinstance(data, str) else json.dumps(data), encoding="utf-8")
+    return path
+
+
+def zero_torques_dict():
+    return Poly6Torques().to_json_dict()
+
+
+# --- mjvault pole ---------------------------------------------------------------------
+
+
+def test_pole_json_benchmark(tmp_path):
+    proc = run(
+        "pole", *BENCHMARK_POLE, "--chord", "4.0", "--tip-moment", "100", "--json", cwd=tmp_path
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    record = json.loads(proc.stdout)
+    assert record["status"] == "ok"
+    for key in (
+        "force_N",
+        "energy_J",
+        "force_chord_angle_rad",
+        "base_tangent_rad",
+        "tip_tangent_rad",
+    ):
+        assert math.isfinite(record[key]), key
+    assert record["force_N"] > 0
+    assert record["energy_J"] > 0
+    assert (record["length_m"], record["stiffness_Nm2"]) == (4.57, 2522.0)
+    assert (record["chord_m"], record["tip_moment_Nm"]) == (4.0, 100.0)
+
+
+def test_pole_text(tmp_path):
+    proc = run("pole", *BENCHMARK_POLE, "--chord", "4.0", "--tip-moment", "0", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "status         ok" in proc.stdout
+    assert " N," in proc.stdout and " J" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [
+        (["--length", "0", "--stiffness", "2522", "--chord", "4", "--tip-moment", "0"], "--length"),
+        (
+            ["--length", "-4.57", "--stiffness", "2522", "--chord", "4", "--tip-moment", "0"],
+            "--length",
+        ),
+        (
+            ["--length", "nan", "--stiffness", "2522", "--chord", "4", "--tip-moment", "0"],
+            "--length",
+        ),
+        (
+            [*BENCHMARK_POLE[:2], "--stiffness", "0", "--chord", "4", "--tip-moment", "0"],
+            "--stiffness",
+        ),
+        (
+            [*BENCHMARK_POLE[:2], "--stiffness", "-2522", "--chord", "4", "--tip-moment", "0"],
+            "--stiffness",
+        ),
+        (
+            [*BENCHMARK_POLE[:2], "--stiffness", "nan", "--chord", "4", "--tip-moment", "0"],
+            "--stiffness",
+        ),
+        ([*BENCHMARK_POLE, "--chord", "5", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--chord", "4.57", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--chord", "0", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--chord", "-1", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--chord", "nan", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--chord", "4", "--tip-moment", "nan"], "--tip-moment"),
+        ([*BENCHMARK_POLE, "--chord", "four", "--tip-moment", "0"], "--chord"),
+        ([*BENCHMARK_POLE, "--tip-moment", "0"], "--chord"),
+    ],
+)
+def test_pole_bad_input(tmp_path, args, field):
+    assert_usage_error(run("pole", *args, "--json", cwd=tmp_path), field)
+
+
+def test_pole_chord_message(tmp_path):
+    proc = run("pole", *BENCHMARK_POLE, "--chord", "5", "--tip-moment", "100", cwd=tmp_path)
+    assert proc.stderr == "mjvault: --chord: must be less than --length (4.57), got 5\n"
+
+
+def test_pole_without_solution_reports_status(tmp_path):
+    # A strongly negative tip moment at a nearly straight chord would reverse the bow.
+    args = ["pole", *BENCHMARK_POLE, "--chord", "4.5", "--tip-moment", "-3000"]
+    proc = run(*args, "--json", cwd=tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    record = json.loads(proc.stdout)
+    assert record["status"] == "reverse_bend"
+    assert all(record[key] is None for key in cli.POLE_OUTPUTS)
+    proc = run(*args, cwd=tmp_path)
+    assert proc.returncode == 1
+    assert "reverse_bend" in proc.stdout
+
+
+def test_no_command_and_version(tmp_path):
+    assert_usage_error(run(cwd=tmp_path), "command")
+    proc = run("--version", cwd=tmp_path)
+    assert proc.returncode == 0
+    assert proc.stdout.strip() == f"mjvault {mjvault.__version__}"
+
+
+# --- mjvault simulate: bad input ------------------------------------------------------
+
+
+@pytest.fixture
+def torques_file(tmp_path):
+    return write_torques(tmp_path / "torques.json", zero_torques_dict())
+
+
+def assert_nothing_written(out):
+    assert not out.exists() or not any(out.iterdir()), list(out.iterdir())
+
+
+@pytest.mark.parametrize(
+    "toml, field",
+    [
+        ("[scenario]\npole_lenght_m = 4.6\n", "scenario.pole_lenght_m"),
+        ("[scenario]\npole_stiffness_Nm2 = -2522.0\n", "scenario.pole_stiffness_Nm2"),
+        ("[scenario]\nbody_mass_kg = nan\n", "scenario.body_mass_kg"),
+        ("[scenario]\ntimestep_s = '5 ms'\n", "scenario.timestep_s"),
+        ("[scenario]\n[optimiser]\n", "optimiser"),
+        ("[scenario\n", "scenario.toml"),
+    ],
+)
+def test_simulate_bad_scenario(tmp_path, torques_file, toml, field):
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(toml, encoding="utf-8")
+    out = tmp_path / "out"
+    assert_usage_error(
+        run("simulate", scenario, "--torques", torques_file, "--out", out, cwd=tmp_path), field
+    )
+    assert_nothing_written(out)
+
+
+def test_simulate_missing_scenario_file(tmp_path, torques_file):
+    out = tmp_path / "out"
+    proc = run("simulate", "missing.toml", "--torques", torques_file, "--out", out, cwd=tmp_path)
+    assert_usage_error(proc, "missing.toml")
+    assert_nothing_written(out)
+
+
+def _torques_with(edit):
+    data = zero_torques_dict()
+    edit(data)
+    return data
+
+
+@pytest.mark.parametrize(
+    "content, field",
+    [
+        ("{not json", "not valid JSON"),
+        ("", "not valid JSON"),
+        (_torques_with(lambda d: d.update(basis="bspline")), "basis"),
+        (_torques_with(lambda d: d["coefficients"].pop("hip")), "coefficients.hip"),
+        (_torques_with(lambda d: d["coefficients"].update(hand=[0.0] * 6)), "coefficients.hand"),
+        (
+            _torques_with(lambda d: d["coefficients"]["shoulder"].__setitem__(3, "x")),
+            "coefficients.shoulder[3]",
+        ),
+        (json.dumps(zero_torques_dict()).replace("0.0", "NaN", 1), "coefficients.hand[0]"),
+        ([0.0] * 21, "torques"),
+    ],
+)
+def test_simulate_bad_torques(tmp_path, content, field):
+    torques = write_torques(tmp_path / "torques.json", content)
+    out = tmp_path / "out"
+    proc = run("simulate", "--torques", torques, "--out", out, cwd=tmp_path)
+    assert_usage_error(proc, field)
+    assert "torques.json" in proc.stderr
+    assert_nothing_written(out)
+
+
+def test_simulate_missing_torques_file(tmp_path):
+    out = tmp_path / "out"
+    proc = run("simulate", "--torques", "nope.json", "--out", out, cwd=tmp_path)
+    assert_usage_error(proc, "nope.json")
+    assert_nothing_written(out)
+
+
+@pytest.mark.parametrize("under_file", [True, False])
+def test_simulate_unwritable_out(tmp_path, torques_file, under_file):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory", encoding="utf-8")
+    out = blocker / "out" if under_file else blocker
+    proc = run("simulate", "--torques", torques_file, "--out", out, cwd=tmp_path)
+    assert_usage_error(proc, "--out")
+    assert blocker.read_text(encoding="utf-8") == "not a directory"
+
+
+def test_simulate_requires_torques_and_out(tmp_path):
+    assert_usage_error(run("simulate", "--out", tmp_path / "o", cwd=tmp_path), "--torques")
+    assert_usage_error(run("simulate", "--torques", "t.json", cwd=tmp_path), "--out")
+
+
+# --- mjvault simulate: writing (a stand-in simulation, in process) ---------------------
+
+
+def fake_result(n_rows=12, stop_reason="released") -> VaultResult:
+    t = np.linspace(0.0, 0.011, n_rows)
+    trajectory = {name: t * (i + 1) + 0.1 for i, name in enumerate(TRAJECTORY_COLUMNS)}
+    trajectory["t_s"] = t
+    trajectory["pole_force_N"] = np.where(t > 0.005, np.nan, 1000.0 + t)
+    ledger = EnergyLedger(4106.16, 4000.0, 100.0, 1.0, -2.0, 0.5)
+    return VaultResult(
+        height_m=6.5,
+        apex_x_m=0.4,
+        release_time_s=float(t[-1]),
+        release_chord_m=4.43,
+        min_chord_m=3.1,
+        stop_reason=stop_reason,
+        ledger=ledger,
+        trajectory=trajectory,
+    )
+
+
+@pytest.fixture
+def fake_simulate(monkeypatch):
+    calls = []
+
+    def simulate(scenario, torques):
+        calls.append((scenario, torques))
+        return fake_result()
+
+    module = types.ModuleType("mjvault.simulate")
+    module.simulate = simulate
+    monkeypatch.setitem(sys.modules, "mjvault.simulate", module)
+    monkeypatch.setattr(mjvault, "simulate", module, raising=False)
+    return calls
+
+
+def test_simulate_writes_the_run(tmp_path, torques_file, fake_simulate, capsys):
+    job = tmp_path / "job.toml"
+    job.write_text(
+        BENCHMARK_TOML.read_text(encoding="utf-8") + "\n[optimizer]\nbudget = 3\n", encoding="utf-8"
+    )
+    out = tmp_path / "runs" / "one"
+    assert cli.main(["simulate", str(job), "--torques", str(torques_file), "--out", str(out)]) == 0
+    stdout = capsys.readouterr().out
+    assert "6.5000 m" in stdout and "released" in stdout and "residual" in stdout
+    ((scenario, torques),) = fake_simulate
+    assert scenario == BENCHMARK and torques == Poly6Torques()
+    assert sorted(p.name for p in out.iterdir()) == ["result.json", "trajectory.csv"]
+
+    text = (out / "result.json").read_text(encoding="utf-8")
+    assert "NaN" not in text
+    record = json.loads(text)
+    assert record["height_m"] == 6.5
+    assert record["energy"]["residual_J"] == pytest.approx(100.0 + 4000.0 - 4106.16 - (-0.5))
+    assert record["scenario"]["pole_stiffness_Nm2"] == 2522.0
+    assert record["torques"] == zero_torques_dict()
+    assert set(record["versions"]) == {"mjvault", "mujoco", "numpy", "scipy", "python"}
+
+    with open(out / "trajectory.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == TRAJECTORY_COLUMNS
+    expected = fake_result().trajectory
+    columns = np.array(rows[1:], dtype=float).T
+    for name, column in zip(TRAJECTORY_COLUMNS, columns):
+        np.testing.assert_array_equal(column, expected[name])  # repr precision: bit for bit
+
+
+def test_default_scenario_is_the_benchmark(tmp_path, torques_file, fake_simulate, capsys):
+    assert cli.main(["simulate", "--torques", str(torques_file), "--out", str(tmp_path)]) == 0
+    assert fake_simulate[0][0] is BENCHMARK
+
+
+def test_json_has_null_not_nan(tmp_path):
+    result = fake_result(stop_reason="pole_no_solution")
+    result = dataclasses.replace(result, height_m=float("nan"), release_time_s=float("inf"))
+    _, path = io.write_simulation(
+        tmp_path, scenario=BENCHMARK, torques=Poly6Torques(), result=result
+    )
+    record = json.loads(path.read_text(encoding="utf-8"))
+    assert record["height_m"] is None and record["release_time_s"] is None
+    assert record["stop_reason"] == "pole_no_solution"
+    assert record["scenario"]["initial_energy_J"] is None
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    real_replace = os.replace
+    calls = []
+
+    def replace_then_fail(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(io.os, "replace", replace_then_fail)
+    with pytest.raises(OSError):
+        io.write_simulation(
+            tmp_path, scenario=BENCHMARK, torques=Poly6Torques(), result=fake_result()
+        )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_trajectory_is_an_unexpected_error(tmp_path, torques_file, monkeypatch, capsys):
+    broken = fake_result()
+    del broken.trajectory["feet_z_m"]
+    module = types.ModuleType("mjvault.simulate")
+    module.simulate = lambda scenario, torques: broken
+    monkeypatch.setitem(sys.modules, "mjvault.simulate", module)
+    monkeypatch.delenv("MJVAULT_DEBUG", raising=False)
+    out = tmp_path / "out"
+    assert cli.main(["simulate", "--torques", str(torques_file), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "feet_z_m" in err[0]
+    assert_nothing_written(out)
+    monkeypatch.setenv("MJVAULT_DEBUG", "1")
+    with pytest.raises(ValueError, match="feet_z_m"):
+        cli.main(["simulate", "--torques", str(torques_file), "--out", str(out)])
+
+
+# --- mjvault simulate: the real simulation --------------------------------------------
+
+
+@needs_simulate
+def test_simulate_benchmark_end_to_end(tmp_path):
+    # A constant hand torque of 300 N m keeps the pole bent for most of a second.
+    data = zero_torques_dict()
+    data["coefficients"]["hand"][-1] = 300.0
+    torques = write_torques(tmp_path / "torques.json", data)
+    out = tmp_path / "run"
+    proc = run("simulate", BENCHMARK_TOML, "--torques", torques, "--out", out, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert "height" in proc.stdout
+    text = (out / "result.json").read_text(encoding="utf-8")
+    assert "NaN" not in text and "Infinity" not in text
+    record = json.loads(text)
+    for key in (
+        "height_m",
+        "apex_x_m",
+        "release_time_s",
+        "stop_reason",
+        "energy",
+        "scenario",
+        "torques",
+        "versions",
+    ):
+        assert key in record, key
+    assert set(record["energy"]) >= {
+        "initial_J",
+        "vaulter_final_J",
+        "pole_final_J",
+        "work_hand_J",
+        "work_shoulder_J",
+        "work_hip_J",
+        "residual_J",
+    }
+    with open(out / "trajectory.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == TRAJECTORY_COLUMNS
+    assert len(rows) - 1 >= 10
+    assert float(rows[-1][0]) == record["release_time_s"]
+    assert sorted(p.name for p in out.iterdir()) == ["result.json", "trajectory.csv"]
+
+
+def test_readme_lists_the_trajectory_columns():
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    listed = readme.split("`trajectory.csv`: one row")[1].split("\n\n")[0]
+    assert re.findall(r"`(\w+)`", listed) == list(TRAJECTORY_COLUMNS)
