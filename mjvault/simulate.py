@@ -1,0 +1,414 @@
+"""One vault: the MuJoCo vaulter coupled to the elastica pole (DESIGN §5).
+
+Each integrator stage (a passive-force callback, so RK4 sees the pole force of every
+stage): hand position → chord; hand torque T1 → tip moment; elastica → force along
+its line of action, applied at the hands; joint torques from the poly6 profiles at the
+stage time. The vault ends when the chord comes back to `release_chord_fraction` × L
+after maximum bend — that instant is located inside the step by re-integrating the
+step to the crossing — when the elastica has no valid solution, or at the time limit.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import dataclasses  # noqa: E402
+import functools  # noqa: E402
+import math  # noqa: E402
+from typing import Protocol, Union  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mjvault import elastica, kinematics, poletable  # noqa: E402
+from mjvault.anthropometry import Segments, segments  # noqa: E402
+from mjvault.initial import InitialState, initial_state  # noqa: E402
+from mjvault.model import build_model  # noqa: E402
+from mjvault.result import (  # noqa: E402
+    STOP_RELEASED,
+    STOP_TIME_LIMIT,
+    EnergyLedger,
+    VaultResult,
+)
+from mjvault.scenario import Scenario  # noqa: E402
+from mjvault.torques import Poly6Torques  # noqa: E402
+
+G = kinematics.GRAVITY_MPS2
+# Relative tolerance on the sub-step that reaches the release chord.
+_RELEASE_TAU_RTOL = 1e-12
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a scenario compiles to; shared by every vault of that scenario."""
+
+    scenario: Scenario
+    segments: Segments
+    initial: InitialState
+    model: mujoco.MjModel = dataclasses.field(compare=False, repr=False)
+
+
+@functools.lru_cache(maxsize=16)
+def setup(scenario: Scenario) -> Setup:
+    seg = segments(scenario.body_mass_kg, scenario.body_height_m)
+    model = build_model(seg, timestep_s=scenario.timestep_s, integrator=scenario.integrator)
+    return Setup(scenario, seg, initial_state(scenario, seg), model)
+
+
+class Controller(Protocol):
+    """State feedback for the joint torques (used to search for seeds, not as the model).
+
+    `torques(t, qpos, qvel)` returns (T1, T2, T3) in N m; it must be a pure function of
+    its arguments so that the recorded trajectory can re-evaluate it.
+    """
+
+    def torques(self, t: float, qpos, qvel) -> tuple[float, float, float]: ...
+
+
+Controls = Union[Poly6Torques, Controller]
+
+
+def torques_at(controls: Controls, t, q, v) -> np.ndarray:
+    """Joint torques (3, n) at recorded times and states."""
+    if isinstance(controls, Poly6Torques):
+        return np.stack([np.polyval(c, t) for c in (controls.hand, controls.shoulder, controls.hip)])
+    return np.array([controls.torques(ti, qi, vi) for ti, qi, vi in zip(t, q, v)]).T.reshape(3, -1)
+
+
+class _PoleForce:
+    """The passive-force callback: pole force and joint torques at every stage."""
+
+    def __init__(self, su: Setup, controls: Controls, data: mujoco.MjData):
+        sc = su.scenario
+        self.length = sc.pole_length_m
+        self.stiffness = sc.pole_stiffness_Nm2
+        self.inv_length = 1.0 / sc.pole_length_m
+        self.moment_scale = sc.pole_length_m / sc.pole_stiffness_Nm2  # μ = m L / B
+        self.force_scale = sc.pole_stiffness_Nm2 / sc.pole_length_m**2  # P = p B / L²
+        self.l1 = su.segments.l1_m
+        if isinstance(controls, Poly6Torques):
+            self.coeffs = (controls.hand, controls.shoulder, controls.hip)
+            self.controller = None
+        else:
+            self.coeffs = None
+            self.controller = controls
+        self.qpos = data.qpos
+        self.qvel = data.qvel
+        self.qfrc = data.qfrc_passive
+        self.table = poletable.table()
+        self.guess: elastica.PoleState | None = None
+        self.failure: str | None = None
+
+    def __call__(self, m, d):
+        t = d.time
+        qpos = self.qpos
+        x, z, phi = qpos[0], qpos[1], qpos[2]
+        s, c = math.sin(phi), math.cos(phi)
+        l1 = self.l1
+        hx = x + l1 * s
+        hz = z + l1 * c
+        chord = math.sqrt(hx * hx + hz * hz)
+        if self.controller is None:
+            ch, cs, cp = self.coeffs
+            t1 = ((((((ch[0] * t + ch[1]) * t + ch[2]) * t + ch[3]) * t + ch[4]) * t + ch[5]) * t
+                  + ch[6])
+            t2 = ((((((cs[0] * t + cs[1]) * t + cs[2]) * t + cs[3]) * t + cs[4]) * t + cs[5]) * t
+                  + cs[6])
+            t3 = ((((((cp[0] * t + cp[1]) * t + cp[2]) * t + cp[3]) * t + cp[4]) * t + cp[5]) * t
+                  + cp[6])
+        else:
+            t1, t2, t3 = self.controller.torques(t, qpos, self.qvel)
+        fast = self.table.force(chord * self.inv_length, t1 * self.moment_scale)
+        if fast is not None:
+            force = fast[0] * self.force_scale
+            beta = fast[1]
+        else:
+            state = elastica.solve(self.length, self.stiffness, chord, t1, guess=self.guess)
+            if not state.ok:
+                if self.failure is None:
+                    self.failure = state.status
+                force = beta = 0.0
+            else:
+                self.guess = state
+                force = state.force_N
+                beta = state.force_chord_angle_rad
+        # Line of action: the chord direction turned by β away from the bow, which lies
+        # clockwise of the chord (viewed with x right, z up); force pushes the hands out.
+        ux = hx / chord
+        uz = hz / chord
+        cb, sb = math.cos(beta), math.sin(beta)
+        fx = force * (ux * cb - uz * sb)
+        fz = force * (ux * sb + uz * cb)
+        qfrc = self.qfrc
+        qfrc[0] += fx
+        qfrc[1] += fz
+        # Moment about +y of the hand force about the arm COM, plus T1 on the arms.
+        qfrc[2] += l1 * c * fx - l1 * s * fz + t1
+        qfrc[3] += t2
+        qfrc[4] += t3
+
+
+def _chord(l1, qpos) -> float:
+    phi = qpos[2]
+    return math.hypot(qpos[0] + l1 * math.sin(phi), qpos[1] + l1 * math.cos(phi))
+
+
+def _chord_rate(l1, qpos, qvel) -> float:
+    """d|hand|/dt, m/s."""
+    phi, w = qpos[2], qvel[2]
+    s, c = math.sin(phi), math.cos(phi)
+    hx, hz = qpos[0] + l1 * s, qpos[1] + l1 * c
+    vx, vz = qvel[0] + l1 * c * w, qvel[1] - l1 * s * w
+    return (hx * vx + hz * vz) / math.hypot(hx, hz)
+
+
+def simulate(scenario: Scenario, controls: Controls) -> VaultResult:
+    """Simulate one vault driven by poly6 torques (or a feedback `Controller`).
+
+    See the module docstring and `VaultResult`. Pure: the same inputs give bitwise the
+    same result. Not thread-safe (MuJoCo's passive callback is process-global).
+    """
+    su = setup(scenario)
+    rows_q, rows_v, rows_t, stop = _integrate(su, controls)
+    return _result(su, controls, np.array(rows_t), np.array(rows_q), np.array(rows_v), stop)
+
+
+def _integrate(su: Setup, controls: Controls):
+    sc = su.scenario
+    m = su.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = su.initial.qpos
+    d.qvel[:] = su.initial.qvel
+    d.time = 0.0
+    dt = sc.timestep_s
+    l1 = su.segments.l1_m
+    release = sc.release_chord_fraction * sc.pole_length_m
+    n_max = int(math.ceil(sc.max_time_s / dt - 1e-9))
+    callback = _PoleForce(su, controls, d)
+    qpos, qvel = d.qpos, d.qvel
+    rows_q = [qpos.copy()]
+    rows_v = [qvel.copy()]
+    rows_t = [0.0]
+    chord = _chord(l1, qpos)
+    stop = STOP_TIME_LIMIT
+    mujoco.set_mjcb_passive(callback)
+    try:
+        for n in range(n_max):
+            mujoco.mj_step(m, d)
+            failure = callback.failure
+            new_chord = None if failure is not None else _chord(l1, qpos)
+            # Release: the chord crosses the release value upward within this step. A
+            # pole recoiling fast can also go straight before the step ends; the
+            # crossing is then still inside the step.
+            crossing = chord < release and (
+                (new_chord is not None and new_chord >= release)
+                or (failure == "straight" and _chord_rate(l1, rows_q[-1], rows_v[-1]) > 0.0)
+            )
+            located = crossing and _locate_release(
+                m, d, callback, rows_t[-1], rows_q[-1], rows_v[-1], dt, chord, new_chord,
+                release, l1,
+            )
+            if located:
+                rows_t.append(located[0])
+                rows_q.append(located[1])
+                rows_v.append(located[2])
+                stop = STOP_RELEASED
+                break
+            if failure is not None:
+                stop = "pole_" + failure
+                break
+            chord = new_chord
+            rows_q.append(qpos.copy())
+            rows_v.append(qvel.copy())
+            rows_t.append((n + 1) * dt)
+    finally:
+        mujoco.set_mjcb_passive(None)
+        m.opt.timestep = dt
+    return rows_q, rows_v, rows_t, stop
+
+
+def _locate_release(m, d, callback, t0, q0, v0, dt, c0, c1, target, l1):
+    """Sub-step length τ at which the chord reaches `target` (Illinois regula falsi).
+
+    Each trial re-integrates one RK4 step of length τ from the start of the step, so the
+    release state is as accurate as any step of the vault. `c1` is the chord after the
+    full step, or None when that step failed (the pole went straight within it): a
+    failed trial counts as past the target and the bracket is bisected.
+    """
+    lo, hi = 0.0, dt
+    g_lo = c0 - target
+    g_hi = None if c1 is None else c1 - target
+    side = 0
+    best = None
+    for _ in range(100):
+        tau = 0.5 * (lo + hi) if g_hi is None else hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        d.qpos[:] = q0
+        d.qvel[:] = v0
+        d.time = t0
+        m.opt.timestep = tau
+        callback.failure = None
+        mujoco.mj_step(m, d)
+        if callback.failure is not None:
+            hi, g_hi, side = tau, None, 0
+            continue
+        g = _chord(l1, d.qpos) - target
+        if g >= 0.0:
+            best = (tau, d.qpos.copy(), d.qvel.copy())
+        if abs(g) <= 1e-13 * target or hi - lo <= _RELEASE_TAU_RTOL * dt:
+            best = (tau, d.qpos.copy(), d.qvel.copy())
+            break
+        if g < 0.0:
+            lo, g_lo = tau, g
+            if side == -1 and g_hi is not None:
+                g_hi *= 0.5
+            side = -1
+        else:
+            hi, g_hi = tau, g
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+    m.opt.timestep = dt
+    callback.failure = None
+    if best is None:
+        return None
+    return t0 + best[0], best[1], best[2]
+
+
+def pole_along(su: Setup, t1, q):
+    """Pole quantities at recorded states with hand torques t1: dict of arrays."""
+    sc = su.scenario
+    length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
+    hand = kinematics.points(su.segments, q)["hand"]
+    chord = np.hypot(hand[:, 0], hand[:, 1])
+    out = poletable.table().evaluate(chord / length, t1 * length / stiffness)
+    force = out["p"] * stiffness / length**2
+    energy = out["u"] * stiffness / length
+    beta, base, tip = out["beta"], out["base_tangent"], out["tip_tangent"]
+    status = np.full(len(t1), "ok", dtype=object)
+    for i in np.flatnonzero(~out["valid"]):
+        st = elastica.solve(length, stiffness, float(chord[i]), float(t1[i]))
+        status[i] = st.status
+        force[i], energy[i] = st.force_N, st.energy_J
+        beta[i], base[i], tip[i] = st.force_chord_angle_rad, st.base_tangent_rad, st.tip_tangent_rad
+    return {
+        "hand": hand,
+        "chord": chord,
+        "tip_moment": t1,
+        "force": force,
+        "energy": energy,
+        "beta": beta,
+        "base_tangent": base,
+        "tip_tangent": tip,
+        "status": status,
+    }
+
+
+def _trapezoid(y, x):
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x))) if len(x) > 1 else 0.0
+
+
+def _result(su: Setup, controls: Controls, t, q, v, stop) -> VaultResult:
+    seg = su.segments
+    n_ok = len(t)
+    torque = torques_at(controls, t, q, v)
+    pole = pole_along(su, torque[0], q)
+    ok = pole["status"] == "ok"
+    if not ok.all():  # keep the rows where the pole is defined (a failure ends the vault)
+        n_ok = int(np.argmin(ok)) if not ok[0] else 0
+        n_ok = max(n_ok, 1)
+    com, vcom = kinematics.whole_body_com(seg, q, v)
+    pts = kinematics.points(seg, q)
+    kinetic, potential = kinematics.energy(seg, q, v)
+    e_vaulter = kinetic + potential
+    hand = pole["hand"]
+    vhand = kinematics.hand_velocity(seg, q, v)
+    chord = pole["chord"]
+    # Pole tip tangent, global angle counter-clockwise (viewed); its rate about +y is −d/dt.
+    tip_angle = np.unwrap(np.arctan2(hand[:, 1], hand[:, 0]) + pole["tip_tangent"])
+    chord_rate_ccw = (hand[:, 0] * vhand[:, 1] - hand[:, 1] * vhand[:, 0]) / chord**2
+    # The tip tangent's own rate is only known at the samples: central differences.
+    tip_angvel = -np.gradient(tip_angle, t) if len(t) > 2 else -chord_rate_ccw
+    arm_w, shoulder_w, hip_w = v[:, 2], v[:, 3], v[:, 4]
+    power = np.stack([torque[0] * (arm_w - tip_angvel), torque[1] * shoulder_w, torque[2] * hip_w])
+    height = com[:, 1] + np.maximum(vcom[:, 1], 0.0) ** 2 / (2.0 * G)
+
+    s = slice(0, n_ok)
+    ts = t[s]
+    # Works by the trapezoid rule on angle increments (∫ T dφ), second order in the step.
+    # T1 works on the arms' rotation relative to the pole tip: dφ − dϑ_y = dφ + dϑ_ccw.
+    work_hand = _trapezoid(torque[0, s], q[s, 2]) + _trapezoid(torque[0, s], tip_angle[s])
+    work_shoulder = _trapezoid(torque[1, s], q[s, 3])
+    work_hip = _trapezoid(torque[2, s], q[s, 4])
+    initial_total = float(e_vaulter[0] + pole["energy"][0])
+    last = n_ok - 1
+    ledger = EnergyLedger(
+        initial_J=initial_total,
+        vaulter_final_J=float(e_vaulter[last]),
+        pole_final_J=float(pole["energy"][last]),
+        work_hand_J=work_hand,
+        work_shoulder_J=work_shoulder,
+        work_hip_J=work_hip,
+    )
+    h_best, i_best = _peak(height[s], ts)
+    apex_x = float(com[i_best, 0] + vcom[i_best, 0] * max(vcom[i_best, 1], 0.0) / G)
+    trajectory = {
+        "t_s": ts,
+        "com_x_m": com[s, 0],
+        "com_z_m": com[s, 1],
+        "com_vx_mps": vcom[s, 0],
+        "com_vz_mps": vcom[s, 1],
+        "chord_m": chord[s],
+        "pole_force_N": pole["force"][s],
+        "tip_moment_Nm": pole["tip_moment"][s],
+        "torque_hand_Nm": torque[0, s],
+        "torque_shoulder_Nm": torque[1, s],
+        "torque_hip_Nm": torque[2, s],
+        "power_hand_W": power[0, s],
+        "power_shoulder_W": power[1, s],
+        "power_hip_W": power[2, s],
+        "energy_vaulter_J": e_vaulter[s],
+        "energy_pole_J": pole["energy"][s],
+        "hand_x_m": hand[s, 0],
+        "hand_z_m": hand[s, 1],
+        "arm_x_m": q[s, 0],
+        "arm_z_m": q[s, 1],
+        "arm_vx_mps": v[s, 0],
+        "arm_vz_mps": v[s, 1],
+        "arm_angle_rad": q[s, 2],
+        "shoulder_angle_rad": q[s, 3],
+        "hip_angle_rad": q[s, 4],
+        "arm_angvel_radps": arm_w[s],
+        "shoulder_angvel_radps": shoulder_w[s],
+        "hip_angvel_radps": hip_w[s],
+        "pole_tip_angvel_radps": tip_angvel[s],
+        "force_chord_angle_rad": pole["beta"][s],
+        "base_tangent_rad": pole["base_tangent"][s],
+        "tip_tangent_rad": pole["tip_tangent"][s],
+        "shoulder_z_m": pts["shoulder"][s, 1],
+        "hip_z_m": pts["hip"][s, 1],
+        "feet_z_m": pts["feet"][s, 1],
+        "height_objective_m": height[s],
+    }
+    return VaultResult(
+        height_m=h_best,
+        apex_x_m=apex_x,
+        release_time_s=float(ts[-1]),
+        release_chord_m=float(chord[last]),
+        min_chord_m=float(np.min(chord[s])),
+        stop_reason=stop,
+        ledger=ledger,
+        trajectory=trajectory,
+    )
+
+
+def _peak(h, t):
+    """Maximum of the sampled objective; an interior maximum is refined by a parabola."""
+    i = int(np.argmax(h))
+    if 0 < i < len(h) - 1:
+        h0, h1, h2 = h[i - 1], h[i], h[i + 1]
+        denom = h0 - 2.0 * h1 + h2
+        if denom < 0.0 and abs(t[i + 1] - 2 * t[i] + t[i - 1]) < 1e-12:
+            return float(h1 - 0.125 * (h2 - h0) ** 2 / denom), i
+    return float(h[i]), i
