@@ -158,13 +158,28 @@ def write_files_atomically(out_dir, files: dict[str, str]) -> tuple[Path, ...]:
     return tuple(final for _, final in staged)
 
 
-def _write_temp(out_dir: Path, name: str, text: str) -> Path:
+def write_bytes_atomically(path, data: bytes) -> Path:
+    """Replace `path` with `data` atomically (a reader sees the old or the new file)."""
+    path = Path(path)
+    tmp = _write_temp(path.parent, path.name, data)
+    try:
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def _write_temp(out_dir: Path, name: str, content: str | bytes) -> Path:
     # Not tempfile.mkstemp: its files are private (0600); these get the umask's mode.
     tmp = out_dir / f".{name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    data = content.encode("utf-8") if isinstance(content, str) else content
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
     except BaseException:

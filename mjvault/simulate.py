@@ -78,76 +78,82 @@ def torques_at(controls: Controls, t, q, v) -> np.ndarray:
 
 
 class _PoleForce:
-    """The passive-force callback: pole force and joint torques at every stage."""
+    """The passive-force callback: pole force and joint torques at every stage.
+
+    Written for speed (it runs four times per step): locals instead of attributes,
+    scalar math, and the pole force in chord components — the chord-wise part from
+    the table, the normal part m / c exactly (force and tip moment have zero moment
+    about the box).
+    """
 
     def __init__(self, su: Setup, controls: Controls, data: mujoco.MjData):
-        sc = su.scenario
-        self.length = sc.pole_length_m
-        self.stiffness = sc.pole_stiffness_Nm2
-        self.inv_length = 1.0 / sc.pole_length_m
-        self.moment_scale = sc.pole_length_m / sc.pole_stiffness_Nm2  # μ = m L / B
-        self.force_scale = sc.pole_stiffness_Nm2 / sc.pole_length_m**2  # P = p B / L²
-        self.l1 = su.segments.l1_m
-        if isinstance(controls, Poly6Torques):
-            self.coeffs = (controls.hand, controls.shoulder, controls.hip)
-            self.controller = None
-        else:
-            self.coeffs = None
-            self.controller = controls
-        self.qpos = data.qpos
-        self.qvel = data.qvel
-        self.qfrc = data.qfrc_passive
-        self.table = poletable.table()
-        self.guess: elastica.PoleState | None = None
         self.failure: str | None = None
+        self.guess: elastica.PoleState | None = None
+        self.fn = self._make(su, controls, data)  # what MuJoCo calls: fn(model, data)
 
-    def __call__(self, m, d):
-        t = d.time
-        qpos = self.qpos
-        x, z, phi = qpos[0], qpos[1], qpos[2]
-        s, c = math.sin(phi), math.cos(phi)
-        l1 = self.l1
-        hx = x + l1 * s
-        hz = z + l1 * c
-        chord = math.sqrt(hx * hx + hz * hz)
-        if self.controller is None:
-            ch, cs, cp = self.coeffs
-            t1 = ((((((ch[0] * t + ch[1]) * t + ch[2]) * t + ch[3]) * t + ch[4]) * t + ch[5]) * t
-                  + ch[6])
-            t2 = ((((((cs[0] * t + cs[1]) * t + cs[2]) * t + cs[3]) * t + cs[4]) * t + cs[5]) * t
-                  + cs[6])
-            t3 = ((((((cp[0] * t + cp[1]) * t + cp[2]) * t + cp[3]) * t + cp[4]) * t + cp[5]) * t
-                  + cp[6])
+    def _make(self, su, controls, data):
+        sc = su.scenario
+        length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
+        inv_length = 1.0 / length
+        moment_scale = length / stiffness  # μ = m L / B
+        force_scale = stiffness / length**2  # P = p B / L²
+        l1 = su.segments.l1_m
+        qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_passive
+        chordwise = poletable.table().chordwise_force
+        sin, cos, sqrt = math.sin, math.cos, math.sqrt
+        if isinstance(controls, Poly6Torques):
+            ch, cs, cp = controls.hand, controls.shoulder, controls.hip
+            controller = None
         else:
-            t1, t2, t3 = self.controller.torques(t, qpos, self.qvel)
-        fast = self.table.force(chord * self.inv_length, t1 * self.moment_scale)
-        if fast is not None:
-            force = fast[0] * self.force_scale
-            beta = fast[1]
-        else:
-            state = elastica.solve(self.length, self.stiffness, chord, t1, guess=self.guess)
-            if not state.ok:
-                if self.failure is None:
-                    self.failure = state.status
-                force = beta = 0.0
+            controller = controls.torques
+        this = self
+
+        def callback(m, d):
+            t = d.time
+            x, z, phi = qpos[0], qpos[1], qpos[2]
+            s, c = sin(phi), cos(phi)
+            hx = x + l1 * s
+            hz = z + l1 * c
+            chord = sqrt(hx * hx + hz * hz)
+            if controller is None:
+                t1 = ((((((ch[0] * t + ch[1]) * t + ch[2]) * t + ch[3]) * t + ch[4]) * t
+                       + ch[5]) * t + ch[6])
+                t2 = ((((((cs[0] * t + cs[1]) * t + cs[2]) * t + cs[3]) * t + cs[4]) * t
+                       + cs[5]) * t + cs[6])
+                t3 = ((((((cp[0] * t + cp[1]) * t + cp[2]) * t + cp[3]) * t + cp[4]) * t
+                       + cp[5]) * t + cp[6])
             else:
-                self.guess = state
-                force = state.force_N
-                beta = state.force_chord_angle_rad
-        # Line of action: the chord direction turned by β away from the bow, which lies
-        # clockwise of the chord (viewed with x right, z up); force pushes the hands out.
-        ux = hx / chord
-        uz = hz / chord
-        cb, sb = math.cos(beta), math.sin(beta)
-        fx = force * (ux * cb - uz * sb)
-        fz = force * (ux * sb + uz * cb)
-        qfrc = self.qfrc
-        qfrc[0] += fx
-        qfrc[1] += fz
-        # Moment about +y of the hand force about the arm COM, plus T1 on the arms.
-        qfrc[2] += l1 * c * fx - l1 * s * fz + t1
-        qfrc[3] += t2
-        qfrc[4] += t3
+                t1, t2, t3 = controller(t, qpos, qvel)
+            p_chord = chordwise(chord * inv_length, t1 * moment_scale)
+            if p_chord is not None:
+                f_chord = p_chord * force_scale
+                f_normal = t1 / chord
+            else:
+                state = elastica.solve(length, stiffness, chord, t1, guess=this.guess)
+                if state.ok:
+                    this.guess = state
+                    b = state.force_chord_angle_rad
+                    f_chord = state.force_N * cos(b)
+                    f_normal = state.force_N * sin(b)
+                else:
+                    if this.failure is None:
+                        this.failure = state.status
+                    f_chord = f_normal = 0.0
+            # The line of action is the chord direction u turned by β counter-clockwise
+            # (viewed with x right, z up), away from the bow: F = f_chord u + f_normal u⊥
+            # with u⊥ = (−u_z, u_x); it pushes the hands away from the box.
+            ux = hx / chord
+            uz = hz / chord
+            fx = f_chord * ux - f_normal * uz
+            fz = f_chord * uz + f_normal * ux
+            qfrc[0] += fx
+            qfrc[1] += fz
+            # Moment about +y of the hand force about the arm COM, plus T1 on the arms.
+            qfrc[2] += l1 * c * fx - l1 * s * fz + t1
+            qfrc[3] += t2
+            qfrc[4] += t3
+
+        return callback
 
 
 def _chord(l1, qpos) -> float:
@@ -193,7 +199,7 @@ def _integrate(su: Setup, controls: Controls):
     rows_t = [0.0]
     chord = _chord(l1, qpos)
     stop = STOP_TIME_LIMIT
-    mujoco.set_mjcb_passive(callback)
+    mujoco.set_mjcb_passive(callback.fn)
     try:
         for n in range(n_max):
             mujoco.mj_step(m, d)

@@ -1,0 +1,103 @@
+"""The coupled vault against physical invariants: energy, angular momentum, convergence."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mjvault import kinematics
+from mjvault.scenario import BENCHMARK
+from mjvault.simulate import setup, simulate
+from mjvault.torques import ZERO, Poly6Torques
+from tolerances import (
+    ANGULAR_MOMENTUM_RTOL,
+    LEDGER_RTOL,
+    RELEASE_CHORD_RTOL,
+    STEP_CONVERGENCE_M,
+)
+
+SHORT = BENCHMARK.replace(max_time_s=0.6)
+
+
+def driven_torques(seed: int) -> Poly6Torques:
+    """Moderate random profiles (|T| of order 100 N m over the first second)."""
+    rng = np.random.default_rng(seed)
+    coeffs = rng.normal(0.0, 1.0, (3, 7)) * np.array([[40.0], [60.0], [40.0]])
+    return Poly6Torques(*(tuple(c) for c in coeffs))
+
+
+def test_zero_torque_vault_conserves_vaulter_plus_pole_energy():
+    res = simulate(SHORT, ZERO)
+    led = res.ledger
+    assert led.work_hand_J == led.work_shoulder_J == led.work_hip_J == 0.0
+    assert abs(led.residual_J) <= LEDGER_RTOL * led.initial_J
+    e = res.trajectory["energy_vaulter_J"] + res.trajectory["energy_pole_J"]
+    assert np.max(np.abs(e - e[0])) <= LEDGER_RTOL * led.initial_J
+    # The pole actually stores and returns energy in that window.
+    assert np.ptp(res.trajectory["energy_pole_J"]) > 50.0
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_driven_vault_ledger_closes(seed):
+    res = simulate(SHORT, driven_torques(seed))
+    led = res.ledger
+    works = abs(led.work_hand_J) + abs(led.work_shoulder_J) + abs(led.work_hip_J)
+    assert works > 10.0  # the actuators really did work
+    assert abs(led.residual_J) <= LEDGER_RTOL * led.initial_J
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_angular_momentum_about_box_changes_only_through_gravity(seed):
+    # DESIGN §4: with a massless pinned pole dL_y/dt = M g x_com whatever the torques do.
+    sc = SHORT
+    res = simulate(sc, driven_torques(seed))
+    su = setup(sc)
+    tr = res.trajectory
+    t = tr["t_s"]
+    q, v = states(tr)
+    L = kinematics.angular_momentum_about_origin(su.segments, q, v)
+    rate = su.segments.total_mass_kg * kinematics.GRAVITY_MPS2 * tr["com_x_m"]
+    gravity_impulse = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    scale = np.max(np.abs(L))
+    np.testing.assert_allclose(L - L[0], gravity_impulse, atol=ANGULAR_MOMENTUM_RTOL * scale)
+    # ... and the torques would change it if the pole force were wrong: the change is large.
+    assert np.ptp(L) > 100 * ANGULAR_MOMENTUM_RTOL * scale
+
+
+def states(tr):
+    """(qpos, qvel) arrays rebuilt from the trajectory columns."""
+    q = np.column_stack([tr[k] for k in (
+        "arm_x_m", "arm_z_m", "arm_angle_rad", "shoulder_angle_rad", "hip_angle_rad")])
+    v = np.column_stack([tr[k] for k in (
+        "arm_vx_mps", "arm_vz_mps", "arm_angvel_radps", "shoulder_angvel_radps",
+        "hip_angvel_radps")])
+    return q, v
+
+
+def test_release_is_located_inside_the_step():
+    res = simulate(BENCHMARK, ZERO)
+    if res.stop_reason != "released":
+        pytest.skip(f"zero-torque benchmark vault ends with {res.stop_reason}")
+    target = BENCHMARK.release_chord_fraction * BENCHMARK.pole_length_m
+    assert res.release_chord_m == pytest.approx(target, rel=RELEASE_CHORD_RTOL)
+    t = res.trajectory["t_s"]
+    assert 0.0 < t[-1] - t[-2] <= BENCHMARK.timestep_s
+    assert not math.isclose(t[-1] / BENCHMARK.timestep_s, round(t[-1] / BENCHMARK.timestep_s))
+
+
+def test_height_converges_when_the_step_is_quartered():
+    torques = driven_torques(5)
+    coarse = simulate(BENCHMARK, torques)
+    fine = simulate(BENCHMARK.replace(timestep_s=BENCHMARK.timestep_s / 4), torques)
+    assert coarse.stop_reason == fine.stop_reason
+    assert abs(coarse.height_m - fine.height_m) < STEP_CONVERGENCE_M
+    assert abs(coarse.release_time_s - fine.release_time_s) < 1e-3
+
+
+def test_same_inputs_identical_outputs():
+    a = simulate(SHORT, driven_torques(6))
+    setup.cache_clear()
+    b = simulate(SHORT, driven_torques(6))
+    assert a.summary() == b.summary()
+    for name, col in a.trajectory.items():
+        np.testing.assert_array_equal(col, b.trajectory[name])
