@@ -62,7 +62,7 @@ def build_spec(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "R
     spec.site("feet").pos = [0.0, 0.0, -seg.leg_length_m]
     spec.geom("arms_geom").fromto = [0.0, 0.0, seg.l1_m, 0.0, 0.0, -seg.l2_m]
     spec.geom("trunk_geom").fromto = [0.0, 0.0, -0.05, 0.0, 0.0, -seg.trunk_length_m + 0.05]
-    spec.geom("trunk_geom").size = [seg.torso_depth_m / 2.0, 0.0, 0.0]
+    spec.geom("trunk_geom").size = [max(seg.torso_depth_m / 2.0, 0.05), 0.0, 0.0]  # visual only
     head = spec.geom("head_geom")
     head.pos = [0.0, 0.0, seg.head_radius_m]
     head.size = [seg.head_radius_m, 0.0, 0.0]

@@ -9,10 +9,12 @@ import numpy as np
 # Stop reasons (DESIGN §5.4). "released" is the only complete vault.
 STOP_RELEASED = "released"  # pole back to the release chord after maximum bend
 STOP_TIME_LIMIT = "time_limit"
+STOP_UNSTABLE = "unstable"  # accelerations beyond MuJoCo's limit (it resets the state)
 # Elastica failures end the vault with "pole_" + the elastica status.
 STOP_REASONS = (
     STOP_RELEASED,
     STOP_TIME_LIMIT,
+    STOP_UNSTABLE,
     "pole_straight",
     "pole_pulling",
     "pole_no_solution",

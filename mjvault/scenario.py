@@ -13,6 +13,7 @@ import numbers
 
 POSTURES = ("realistic", "thesis_table2")
 INTEGRATORS = ("RK4", "Euler")
+MAX_STEPS = 200_000  # bounds the work of one vault (~10 s of CPU)
 
 
 class ScenarioError(ValueError):
@@ -92,6 +93,12 @@ class Scenario:
             )
         _check_range("timestep_s", self.timestep_s, 1e-5, 0.05)
         _check_range("max_time_s", self.max_time_s, 0.05, 20.0)
+        if self.max_time_s / self.timestep_s > MAX_STEPS:
+            raise ScenarioError(
+                "max_time_s",
+                f"max_time_s / timestep_s must be at most {MAX_STEPS} steps, "
+                f"got {self.max_time_s / self.timestep_s:.0f}",
+            )
 
     @property
     def total_energy_J(self) -> float:

@@ -29,6 +29,7 @@ from mjvault.model import build_model  # noqa: E402
 from mjvault.result import (  # noqa: E402
     STOP_RELEASED,
     STOP_TIME_LIMIT,
+    STOP_UNSTABLE,
     EnergyLedger,
     VaultResult,
 )
@@ -191,7 +192,7 @@ def _integrate(su: Setup, controls: Controls):
     dt = sc.timestep_s
     l1 = su.segments.l1_m
     release = sc.release_chord_fraction * sc.pole_length_m
-    n_max = int(math.ceil(sc.max_time_s / dt - 1e-9))
+    n_max = int(math.floor(sc.max_time_s / dt + 1e-9))
     callback = _PoleForce(su, controls, d)
     qpos, qvel = d.qpos, d.qvel
     rows_q = [qpos.copy()]
@@ -199,10 +200,17 @@ def _integrate(su: Setup, controls: Controls):
     rows_t = [0.0]
     chord = _chord(l1, qpos)
     stop = STOP_TIME_LIMIT
+    warnings: list[str] = []
+    previous_warning = mujoco.get_mju_user_warning()
+    # MuJoCo would append its warnings to MUJOCO_LOG.TXT in the working directory.
+    mujoco.set_mju_user_warning(warnings.append)
     mujoco.set_mjcb_passive(callback.fn)
     try:
         for n in range(n_max):
             mujoco.mj_step(m, d)
+            if warnings:  # bad accelerations: MuJoCo has reset the state
+                stop = STOP_UNSTABLE
+                break
             failure = callback.failure
             new_chord = None if failure is not None else _chord(l1, qpos)
             # Release: the chord crosses the release value upward within this step. A
@@ -231,6 +239,7 @@ def _integrate(su: Setup, controls: Controls):
             rows_t.append((n + 1) * dt)
     finally:
         mujoco.set_mjcb_passive(None)
+        mujoco.set_mju_user_warning(previous_warning)
         m.opt.timestep = dt
     return rows_q, rows_v, rows_t, stop
 
@@ -317,13 +326,24 @@ def _trapezoid(y, x):
 
 def _result(su: Setup, controls: Controls, t, q, v, stop) -> VaultResult:
     seg = su.segments
-    n_ok = len(t)
     torque = torques_at(controls, t, q, v)
     pole = pole_along(su, torque[0], q)
     ok = pole["status"] == "ok"
-    if not ok.all():  # keep the rows where the pole is defined (a failure ends the vault)
-        n_ok = int(np.argmin(ok)) if not ok[0] else 0
-        n_ok = max(n_ok, 1)
+    if not ok.all():
+        # The state after the last completed step can already be one the pole cannot
+        # hold (the next step's first stage found that out): the vault ends before it.
+        n_ok = max(int(np.argmin(ok)), 1)
+        t, q, v, torque = t[:n_ok], q[:n_ok], v[:n_ok], torque[:, :n_ok]
+        pole = {k: val[:n_ok] for k, val in pole.items()}
+        if not ok[0]:
+            # Not even the take-off can be held with T1(0): report the pole as it was at
+            # take-off (zero tip moment); the stop reason names the failure.
+            st = elastica.solve(su.scenario.pole_length_m, su.scenario.pole_stiffness_Nm2,
+                                float(pole["chord"][0]), 0.0)
+            pole["force"][0], pole["energy"][0] = st.force_N, st.energy_J
+            pole["beta"][0], pole["base_tangent"][0] = st.force_chord_angle_rad, st.base_tangent_rad
+            pole["tip_tangent"][0] = st.tip_tangent_rad
+    n_ok = len(t)
     com, vcom = kinematics.whole_body_com(seg, q, v)
     pts = kinematics.points(seg, q)
     kinetic, potential = kinematics.energy(seg, q, v)

@@ -30,6 +30,7 @@ def test_round_trip_keeps_every_field_exactly(tmp_path):
         pole_stiffness_Nm2=2522.000000000001,
         takeoff_angle_deg=1 / 3,
         timestep_s=1e-5,
+        max_time_s=1.5,
         integrator="Euler",
         initial_energy_J=4000.5,
     )
@@ -40,7 +41,8 @@ def test_round_trip_keeps_every_field_exactly(tmp_path):
 
 
 def test_shipped_job_files_are_the_presets():
-    assert load_scenario(REPO / "optimize" / "benchmark.toml") == BENCHMARK
+    sections = ("scenario", "optimizer", "bounds")
+    assert load_scenario(REPO / "optimize" / "benchmark.toml", allowed_sections=sections) == BENCHMARK
     assert load_scenario(REPO / "optimize" / "thesis_table2.toml") == THESIS_TABLE2
 
 

@@ -101,3 +101,11 @@ def test_same_inputs_identical_outputs():
     assert a.summary() == b.summary()
     for name, col in a.trajectory.items():
         np.testing.assert_array_equal(col, b.trajectory[name])
+
+
+def test_blow_up_is_a_named_stop_and_writes_no_log(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = simulate(SHORT, Poly6Torques(hip=(0, 0, 0, 0, 0, 0, 1e13)))
+    assert res.stop_reason == "unstable"
+    assert all(np.all(np.isfinite(c)) for c in res.trajectory.values())
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -30,3 +30,39 @@ ANGULAR_MOMENTUM_RTOL = 1e-4
 RELEASE_CHORD_RTOL = 1e-10
 # Issue #2: the height must change by < 1 mm when the step is quartered.
 STEP_CONVERGENCE_M = 1e-3
+
+# TMT reference dynamics (mjvault.reference.tmt).
+# Central differences with a step of 1e-6: truncation ~1e-12, rounding ~1e-10.
+TMT_DERIVATIVE_ATOL = 1e-8
+# Tᵀ M T against mj_fullM and eq. B.16 against mj_forward: the same rigid-body
+# mechanics in different arithmetic, condition number of the mass matrix ~1e3.
+TMT_MUJOCO_ACCEL_RTOL = 1e-9
+# Free flight: Newton's second law for the whole body from eq. B.16, round-off only.
+TMT_FREE_FLIGHT_ATOL = 1e-9
+# Zero-torque RK4 vault at 5 ms: measured drift 0.17 J of 4106 J (4e-5); the bound
+# leaves a factor 2.5.
+TMT_ENERGY_DRIFT_RTOL = 1e-4
+# Same quadrature (trapezoid on 5 ms samples) as ANGULAR_MOMENTUM_RTOL.
+TMT_ANGULAR_MOMENTUM_RTOL = 1e-4
+# The simulator's pole table promises 1e-7 of the force (≈1.5e-4 N); over 0.9 s on
+# the 7.2 kg arms that moves the hands by ≤ ~1e-5 m (measured 1.3e-10 m, the table
+# being 4e-11 off along the vault); 100× inside the 1 mm of issue #3.
+TMT_HAND_ATOL_M = 1e-5
+# fsolve stops at a relative step of 1.49e-8 in (k, φ_tip); P ∝ A² amplifies it ~10×.
+TMT_FSOLVE_RTOL = 1e-6
+
+# Beam-chain pole (mjvault.reference.beamchain).
+# Newton stops at hinge-moment residuals of 1e-11 B/L; MuJoCo's own force sum
+# (springs + applied tip load) then balances to round-off of ~1e-12 B/L.
+CHAIN_STATIC_RESIDUAL_RTOL = 1e-9
+# At c/L = 1 − 1e-5 the large-deflection correction P/P_cr − 1 ≈ α²/8 ≈ 5e-6.
+CHAIN_EULER_LOAD_RTOL = 1e-4
+# Take-off velocities from central differences of static solves 1e-5 s apart:
+# truncation ~1e-9 m/s, Newton's 1e-13 L position tolerance / 1e-5 s ≈ 5e-8 m/s.
+CHAIN_TAKEOFF_ATOL = 1e-6
+# Chain-model ledger over 0.3 s: measured residual 0.23 J of 3830 J (6e-5), the hinge
+# damping (τ_d = 1e-5 s) dissipating 0.05 J of it; a factor 3 of margin.
+CHAIN_LEDGER_RTOL = 2e-4
+# RK4 at half of its stability limit is converged: the default step and half of it
+# give heights 0.02 mm apart over the benchmark vault (16 links, 0.2 kg).
+CHAIN_STEP_CONVERGENCE_M = 1e-4
