@@ -1,0 +1,169 @@
+"""Figures of a run and the run-directory reader they rest on."""
+
+import json
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+import mjvault
+from mjvault import io
+from mjvault.plots import energy_components, events, plot_run
+from mjvault.rundir import RunDirError, load_run
+from mjvault.scenario import BENCHMARK
+from mjvault.simulate import simulate
+from mjvault.torques import Poly6Torques
+
+PACKAGE = Path(mjvault.__file__).resolve().parent
+# The example ships in the wheel as mjvault/data/; in a source tree it is in examples/.
+EXAMPLE_TORQUES = [PACKAGE / "data" / "example_torques.json",
+                   PACKAGE.parent / "examples" / "example_torques.json"]
+SHORT = BENCHMARK.replace(max_time_s=0.5)
+FIGURES = ("torques", "powers", "energy", "kinogram")
+# A 150-dpi figure with axes, curves and text is tens of kB; a blank one a few.
+MIN_PNG_BYTES = 20_000
+MIN_PNG_STD = 5.0
+# Actuator work from the trapezoid rule on power vs the ledger's ∫T dφ: both second
+# order in the 5 ms step, a few J apart over a vault of ~4 kJ.
+WORK_BALANCE_RTOL = 2e-3
+
+
+def example_torques() -> Poly6Torques:
+    for path in EXAMPLE_TORQUES:
+        if path.is_file():
+            return Poly6Torques.from_json_dict(json.loads(path.read_text()))
+    return Poly6Torques(hand=(0.0,) * 6 + (300.0,), shoulder=(0.0,) * 5 + (200.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    torques = example_torques()
+    io.write_simulation(out, scenario=SHORT, torques=torques, result=simulate(SHORT, torques))
+    return out
+
+
+@pytest.fixture(scope="module")
+def optimised_run_dir(run_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("optimised")
+    for name in ("result.json", "trajectory.csv"):
+        (out / name).write_bytes((run_dir / name).read_bytes())
+    g = np.arange(12)
+    rows = ["generation,evaluations,best_height_m,max_violation,note"]
+    rows += [f"{k},{12 * (k + 1)},{2.0 + 0.6 * (1 - np.exp(-k / 3)):.6f},"
+             f"{max(0.0, 0.5 * np.exp(-k) - 1e-4):.6g},cma" for k in g]
+    (out / "history.csv").write_text("\n".join(rows) + "\n")
+    return out
+
+
+def assert_figure_files(paths, names):
+    assert sorted(p.name for p in paths) == sorted(f"{n}.{ext}" for n in names
+                                                  for ext in ("png", "svg"))
+    for p in paths:
+        assert p.is_file()
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+            assert p.stat().st_size > MIN_PNG_BYTES
+            pixels = imageio.imread(p)
+            assert pixels.ndim == 3 and pixels.shape[0] > 300 and pixels.shape[1] > 300
+            assert float(pixels[..., :3].std()) > MIN_PNG_STD
+        else:
+            text = p.read_text(encoding="utf-8")
+            assert "<svg" in text and text.rstrip().endswith("</svg>")
+
+
+def test_plot_run_writes_every_figure_into_run_dir_figures(run_dir):
+    paths = plot_run(run_dir)
+    assert {p.parent for p in paths} == {run_dir / "figures"}
+    assert_figure_files(paths, FIGURES)
+
+
+def test_history_adds_the_convergence_figure(optimised_run_dir, tmp_path):
+    paths = plot_run(optimised_run_dir, tmp_path / "figs")
+    assert {p.parent for p in paths} == {tmp_path / "figs"}
+    assert_figure_files(paths, FIGURES + ("convergence",))
+    assert not [p for p in (tmp_path / "figs").iterdir() if p.name.startswith(".")]
+
+
+def test_energy_components_add_up_and_balance_the_actuator_work(run_dir):
+    run = load_run(run_dir)
+    e = energy_components(run)
+    parts = (e["potential"] + e["kinetic_up"] + e["kinetic_down"] + e["kinetic_horizontal"]
+             + e["kinetic_internal"] + e["pole"])
+    np.testing.assert_allclose(parts, e["total"], rtol=1e-12)
+    assert np.all(e["kinetic_internal"] > -1e-9)  # König: COM motion is the least KE
+    # Energy balance: what the vault holds now is what it had plus what the joints did.
+    np.testing.assert_allclose(e["total"], e["total"][0] + e["work"],
+                               atol=WORK_BALANCE_RTOL * e["total"][0])
+    ledger = run.energy
+    works = ledger["work_hand_J"] + ledger["work_shoulder_J"] + ledger["work_hip_J"]
+    assert e["work"][-1] == pytest.approx(works, abs=WORK_BALANCE_RTOL * ledger["initial_J"])
+
+
+def test_max_bend_is_the_minimum_chord(run_dir):
+    run = load_run(run_dir)
+    tr = run.trajectory
+    ev = events(run)
+    assert ev["max_bend_s"] == tr["t_s"][np.argmin(tr["chord_m"])]
+    assert ev["end_s"] == tr["t_s"][-1]
+
+
+def test_load_run_reads_back_what_simulate_wrote(run_dir):
+    run = load_run(run_dir)
+    result = json.loads((run_dir / "result.json").read_text())
+    assert run.scenario == SHORT
+    assert run.height_m == result["height_m"] and run.stop_reason == result["stop_reason"]
+    assert run.history is None
+    assert run.trajectory["t_s"][0] == 0.0
+    assert run.duration_s == pytest.approx(result["release_time_s"])
+    assert run.title().startswith("incomplete vault (time_limit at 0.50 s)")
+
+
+def copy_run(run_dir, dest):
+    dest.mkdir()
+    for name in ("result.json", "trajectory.csv"):
+        (dest / name).write_bytes((run_dir / name).read_bytes())
+    return dest
+
+
+def edit_result(path, edit):
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda d: d.pop("height_m"), "result.json: height_m"),
+        (lambda d: d.update(apex_x_m="far"), "result.json: apex_x_m"),
+        (lambda d: d["scenario"].update(pole_length_m=-1.0), "result.json: scenario.pole_length_m"),
+        (lambda d: d["scenario"].update(pole_colour="red"), "result.json: scenario"),
+    ],
+)
+def test_bad_result_json_names_the_field(run_dir, tmp_path, edit, field):
+    bad = copy_run(run_dir, tmp_path / "bad")
+    edit_result(bad / "result.json", edit)
+    with pytest.raises(RunDirError) as err:
+        plot_run(bad)
+    assert err.value.field == field
+    assert not (bad / "figures").exists()
+
+
+def test_bad_trajectory_names_the_column(run_dir, tmp_path):
+    bad = copy_run(run_dir, tmp_path / "bad")
+    lines = (bad / "trajectory.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    keep = [i for i, h in enumerate(header) if h != "chord_m"]
+    (bad / "trajectory.csv").write_text(
+        "\n".join(",".join(row.split(",")[i] for i in keep) for row in lines) + "\n")
+    with pytest.raises(RunDirError, match="trajectory.csv: chord_m: column missing"):
+        load_run(bad)
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(RunDirError, match="result.json: missing") as err:
+        load_run(tmp_path)
+    assert err.value.field == "result.json" and err.value.run_dir == str(tmp_path)
+    assert str(err.value).startswith(f"{tmp_path}: result.json: ")
