@@ -1,7 +1,10 @@
 """The `mjvault` command line: thin wrappers that parse, call the library and print.
 
     mjvault pole --length L --stiffness B --chord C --tip-moment M [--json]
-    mjvault simulate [SCENARIO.toml] --torques TORQUES.json --out DIR
+    mjvault simulate [SCENARIO.toml] --torques TORQUES.json --out DIR [--render] [--plot]
+    mjvault optimize JOB.toml --out DIR [--seed N] [--workers N] [--resume] [--render] [--plot]
+    mjvault render RUN_DIR --out renders/NAME.mp4 [--fps 30] [--width W --height H] [--slowmo K]
+    mjvault plot RUN_DIR [--out DIR]
 
 Exit status: 0 done; 1 the pole has no valid solution for valid inputs, or an
 unexpected error (one line; set MJVAULT_DEBUG=1 for the traceback); 2 bad input
@@ -17,8 +20,6 @@ import sys
 # Headless rendering backend; must be chosen before anything imports mujoco.
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-# Sections a job file may carry; `simulate` reads only [scenario].
-SIMULATE_SECTIONS = ("scenario", "optimizer")
 POLE_OUTPUTS = (
     "force_N",
     "energy_J",
@@ -110,8 +111,79 @@ def _build_parser() -> argparse.ArgumentParser:
         help='poly6 joint torques: {"basis": "poly6", "coefficients": {"hand": [A..G], ...}}',
     )
     simulate.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    _add_output_switches(simulate)
     simulate.set_defaults(run=_run_simulate)
+
+    optimize = commands.add_parser(
+        "optimize",
+        help="optimise the 21 torque coefficients for the highest feasible vault",
+        description="Find the poly6 joint torques that maximise the vault height under the "
+        "torque, power, joint-range and bar-window constraints (seed by a feedback tracker, "
+        "then CMA-ES, then SLSQP). Writes DIR/result.json, torques.json, trajectory.csv, "
+        "history.csv and a checkpoint; --resume continues a killed run.",
+    )
+    optimize.add_argument("job", metavar="JOB.toml", help="job file: [scenario], [optimizer], [bounds]")
+    optimize.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    optimize.add_argument("--seed", type=int, help="override [optimizer] seed")
+    optimize.add_argument("--workers", type=int, help="override [optimizer] workers (processes)")
+    optimize.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pkl")
+    optimize.add_argument("--quiet", action="store_true", help="no progress display")
+    _add_output_switches(optimize)
+    optimize.set_defaults(run=_run_optimize)
+
+    render = commands.add_parser(
+        "render",
+        help="render a run's vault to an MP4 video (headless, MUJOCO_GL=egl by default)",
+        description="Replay RUN_DIR/trajectory.csv in the MuJoCo scene off-screen and write "
+        "an H.264 MP4: the vaulter, the bent elastica pole, the bar at the vault height and "
+        "a panel with time, COM height and predicted apex.",
+    )
+    render.add_argument(
+        "run_dir", metavar="RUN_DIR", help="run directory with result.json and trajectory.csv"
+    )
+    render.add_argument(
+        "--out", required=True, metavar="NAME.mp4", help="video to write, e.g. renders/NAME.mp4"
+    )
+    render.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    render.add_argument("--width", type=int, default=1280, help="frame width, px (default 1280)")
+    render.add_argument("--height", type=int, default=720, help="frame height, px (default 720)")
+    render.add_argument(
+        "--slowmo",
+        type=float,
+        default=1.0,
+        metavar="K",
+        help="slow motion: the video runs K times slower than the vault (default 1)",
+    )
+    render.set_defaults(run=_run_render)
+
+    plot = commands.add_parser(
+        "plot",
+        help="plot a run: torques, powers, energy, kinogram (and convergence)",
+        description="Write PNG and SVG figures of a run: joint torques and powers with their "
+        "bounds, energy components, a kinogram of vaulter and pole, and the convergence "
+        "history when RUN_DIR/history.csv exists.",
+    )
+    plot.add_argument(
+        "run_dir", metavar="RUN_DIR", help="run directory with result.json and trajectory.csv"
+    )
+    plot.add_argument("--out", metavar="DIR", help="figure directory (default RUN_DIR/figures)")
+    plot.set_defaults(run=_run_plot)
     return parser
+
+
+def _add_output_switches(parser):
+    parser.add_argument("--render", action="store_true",
+                        help="also render DIR/vault.mp4 (1280x720, 30 fps)")
+    parser.add_argument("--plot", action="store_true", help="also write the figures to DIR/figures")
+
+
+def _after_run(args, out_dir):
+    """The --render / --plot switches: the same code as `mjvault render` and `plot`."""
+    if args.plot:
+        _run_plot(argparse.Namespace(run_dir=str(out_dir), out=None))
+    if args.render:
+        _run_render(argparse.Namespace(run_dir=str(out_dir), out=str(out_dir / "vault.mp4"),
+                                       fps=30.0, width=1280, height=720, slowmo=1.0))
 
 
 def _run_pole(args) -> int:
@@ -169,11 +241,9 @@ def _run_simulate(args) -> int:
     from mjvault.scenario import BENCHMARK
 
     try:
-        scenario = (
-            BENCHMARK
-            if args.scenario is None
-            else config.load_scenario(args.scenario, allowed_sections=SIMULATE_SECTIONS)
-        )
+        # A job file is a scenario file too: its [optimizer] and [bounds] are validated
+        # and ignored here.
+        scenario = BENCHMARK if args.scenario is None else _load_job(args.scenario).scenario
     except config.ConfigError as exc:
         raise UsageError(str(exc)) from None
     torques = _load_torques(args.torques)
@@ -193,6 +263,98 @@ def _run_simulate(args) -> int:
         f"energy          initial {ledger.initial_J:.2f} J, residual {ledger.residual_J:.3g} J\n"
         f"wrote           {', '.join(str(p) for p in paths)}"
     )
+    _after_run(args, out_dir)
+    return 0
+
+
+def _load_job(path):
+    from mjvault.optimize.job import load_job
+
+    return load_job(path)
+
+
+def _run_optimize(args) -> int:
+    from mjvault import config, io
+
+    try:
+        job = _load_job(args.job)
+        overrides = {k: getattr(args, k) for k in ("seed", "workers") if getattr(args, k) is not None}
+        if overrides:
+            job = job.replace_settings(**overrides)
+    except config.ConfigError as exc:
+        raise UsageError(str(exc).replace("optimizer.seed", "--seed")
+                         .replace("optimizer.workers", "--workers")) from None
+    try:
+        out_dir = io.prepare_out_dir(args.out)
+    except io.OutputError as exc:
+        raise UsageError(f"--out: {exc}") from None
+
+    from mjvault.optimize.search import CheckpointError, optimize
+    from mjvault.simulate import simulate
+
+    def progress(line):
+        print(line, file=sys.stderr, flush=True)
+
+    try:
+        result = optimize(job, out_dir=out_dir, resume=args.resume,
+                          progress=None if args.quiet else progress)
+    except CheckpointError as exc:
+        raise UsageError(f"--resume: {exc}") from None
+    vault = simulate(job.scenario, result.torques)
+    io.write_optimization(out_dir, job=job, result=result, vault=vault)
+    status = "feasible" if result.feasible else "INFEASIBLE"
+    print(
+        f"height          {result.height_m:.4f} m ({status}, max violation "
+        f"{result.max_violation:.2e})\n"
+        f"release         {vault.release_time_s:.4f} s, apex x {vault.apex_x_m:.4f} m\n"
+        f"evaluations     {result.evaluations} in {result.wall_s:.1f} s (seed {result.seed})\n"
+        f"wrote           {out_dir}/result.json, torques.json, trajectory.csv, history.csv"
+    )
+    _after_run(args, out_dir)
+    return 0
+
+
+# `render_run` argument names -> command-line flags.
+RENDER_FLAGS = {"out_path": "--out", "fps": "--fps", "width": "--width", "height": "--height",
+                "slowmo": "--slowmo"}
+
+
+def _run_render(args) -> int:
+    from mjvault import io
+    from mjvault.render import RenderArgumentError, RenderError, render_run
+    from mjvault.rundir import RunDirError
+
+    try:
+        report = render_run(args.run_dir, args.out, fps=args.fps, width=args.width,
+                            height=args.height, slowmo=args.slowmo)
+    except RenderArgumentError as exc:
+        raise UsageError(f"{RENDER_FLAGS.get(exc.field, exc.field)}: {exc.message}") from None
+    except io.OutputError as exc:
+        raise UsageError(f"--out: {exc}") from None
+    except (RunDirError, RenderError) as exc:
+        raise UsageError(str(exc)) from None
+    print(
+        f"wrote           {report.path}\n"
+        f"frames          {report.frames} ({report.seconds_of_vault:.3f} s of vault, "
+        f"{args.fps:g} fps, slow motion x{args.slowmo:g})\n"
+        f"render time     {report.wall_s:.1f} s"
+    )
+    return 0
+
+
+def _run_plot(args) -> int:
+    from mjvault import io
+    from mjvault.plots import plot_run
+    from mjvault.rundir import RunDirError
+
+    try:
+        paths = plot_run(args.run_dir, args.out)
+    except RunDirError as exc:
+        raise UsageError(str(exc)) from None
+    except io.OutputError as exc:
+        raise UsageError(f"--out: {exc}") from None
+    for path in paths:
+        print(f"wrote           {path}")
     return 0
 
 

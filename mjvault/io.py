@@ -204,3 +204,44 @@ def _fsync_dir(path: Path):
 
 def _as_list(column):
     return column.tolist() if hasattr(column, "tolist") else list(column)
+
+
+HISTORY_FILE = "history.csv"
+TORQUES_FILE = "torques.json"
+
+
+def history_csv(rows) -> str:
+    """CSV text of per-generation rows (dicts with the same keys)."""
+    if not rows:
+        return "phase,generation,evaluations\n"
+    keys = list(rows[0])
+    lines = [",".join(keys)]
+    for row in rows:
+        lines.append(",".join(str(row[k]) if isinstance(row[k], str) else repr(float(row[k]))
+                              for k in keys))
+    return "\n".join(lines) + "\n"
+
+
+def write_optimization(out_dir, *, job, result, vault: VaultResult):
+    """Write an optimisation run: result.json, torques.json, trajectory.csv, history.csv.
+
+    `result` is an `OptimizeResult`, `vault` the re-simulated optimum. All or nothing.
+    """
+    record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault)
+    record.update({
+        "height_m": result.height_m,
+        "feasible": result.feasible,
+        "max_violation": result.max_violation,
+        "constraints": result.constraints,
+        "evaluations": result.evaluations,
+        "wall_s": result.wall_s,
+        "seed": result.seed,
+        "job": job.as_dict(),
+    })
+    files = {
+        TORQUES_FILE: dumps_json(result.torques.to_json_dict()),
+        TRAJECTORY_FILE: trajectory_csv(vault.trajectory),
+        HISTORY_FILE: history_csv(result.history),
+        RESULT_FILE: dumps_json(record),
+    }
+    return write_files_atomically(out_dir, files)

@@ -297,10 +297,7 @@ def fake_simulate(monkeypatch):
 
 
 def test_simulate_writes_the_run(tmp_path, torques_file, fake_simulate, capsys):
-    job = tmp_path / "job.toml"
-    job.write_text(
-        BENCHMARK_TOML.read_text(encoding="utf-8") + "\n[optimizer]\nbudget = 3\n", encoding="utf-8"
-    )
+    job = BENCHMARK_TOML  # a job file ([optimizer], [bounds]) is a scenario file too
     out = tmp_path / "runs" / "one"
     assert cli.main(["simulate", str(job), "--torques", str(torques_file), "--out", str(out)]) == 0
     stdout = capsys.readouterr().out

@@ -1,0 +1,1 @@
+"""Control optimisation around the physics core: constraints, seeds, search."""

@@ -1,0 +1,101 @@
+"""The constraints of a vault (DESIGN §6, thesis "Constraints" and Appendix A).
+
+Each constraint is a named g ≤ 0, normalised by its bound, aggregated over the vault up
+to release by the maximum over time. They are computed from the trajectory columns
+alone, so a result can be re-checked from `trajectory.csv`. Feasible means
+max g ≤ FEASIBILITY_TOL.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+FEASIBILITY_TOL = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class Bounds:
+    """Bounds of the thesis, with the joint ranges of docs/MODEL.md. None disables one."""
+
+    hand_torque_Nm: float = 600.0  # until maximum pole bend (Morlier & Mesnard 2007)
+    hand_torque_release_Nm: float = 100.0  # narrowing linearly to this at release
+    shoulder_torque_Nm: float = 500.0  # McGinnis 1989
+    hip_torque_Nm: float = 300.0
+    shoulder_power_W: float | None = 2000.0  # thesis Fig. 3
+    hip_power_W: float | None = 2500.0
+    hand_power_W: float | None = None  # no bound in the thesis; offered as an option
+    shoulder_min_rad: float = -0.5  # arms 0.5 rad behind the head
+    shoulder_max_rad: float = 3.1  # arms forward-down along the trunk
+    hip_min_rad: float = -0.5  # extension
+    hip_max_rad: float = 2.6  # flexion
+    bar_x_min_m: float = 0.0  # bar window past the box (IAAF rule 183)
+    bar_x_max_m: float = 0.8
+
+
+# Scales for constraints whose bound is zero (so "normalised by the bound" needs one).
+_GROUND_SCALE_M = 1.0
+_BEND_SCALE_RAD = 0.1
+
+
+def hand_torque_bound(t, t_max_bend: float, t_release: float, bounds: Bounds):
+    """|T1| bound: constant until maximum bend, then linear to the release value."""
+    t = np.asarray(t, dtype=float)
+    span = max(t_release - t_max_bend, 1e-9)
+    frac = np.clip((t - t_max_bend) / span, 0.0, 1.0)
+    return bounds.hand_torque_Nm + frac * (bounds.hand_torque_release_Nm - bounds.hand_torque_Nm)
+
+
+def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: float,
+             release_chord_fraction: float = 0.97, bounds: Bounds = Bounds()) -> dict[str, float]:
+    """Normalised constraint values g (≤ 0 satisfied) from trajectory columns."""
+    tr = trajectory
+    t = np.asarray(tr["t_s"])
+    chord = np.asarray(tr["chord_m"])
+    i_bend = int(np.argmin(chord))
+    g = {}
+    g["chord_below_length"] = float(np.max(chord) / pole_length_m - 1.0)
+    bend = np.minimum(tr["base_tangent_rad"], tr["tip_tangent_rad"])
+    g["pole_bow_side"] = float(-np.min(bend) / _BEND_SCALE_RAD)
+    low = min(float(np.min(tr[k])) for k in ("hand_z_m", "shoulder_z_m", "hip_z_m", "feet_z_m"))
+    g["above_ground"] = -low / _GROUND_SCALE_M
+    # Vault ends only with the pole back to the release chord: distance still to go.
+    target = release_chord_fraction * pole_length_m
+    g["pole_released"] = 0.0 if released else float(
+        max((target - chord[-1]) / ((1.0 - release_chord_fraction) * pole_length_m), 1.0))
+    g["bar_window_near"] = (bounds.bar_x_min_m - apex_x_m) / bounds.bar_x_max_m
+    g["bar_window_far"] = (apex_x_m - bounds.bar_x_max_m) / bounds.bar_x_max_m
+    th, ps = np.asarray(tr["shoulder_angle_rad"]), np.asarray(tr["hip_angle_rad"])
+    g["shoulder_max"] = float((np.max(th) - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))
+    g["shoulder_min"] = float((bounds.shoulder_min_rad - np.min(th)) / _scale(bounds.shoulder_min_rad))
+    g["hip_max"] = float((np.max(ps) - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))
+    g["hip_min"] = float((bounds.hip_min_rad - np.min(ps)) / _scale(bounds.hip_min_rad))
+    t1_bound = hand_torque_bound(t, t[i_bend], t[-1], bounds)
+    g["hand_torque"] = float(np.max(np.abs(tr["torque_hand_Nm"]) / t1_bound) - 1.0)
+    g["shoulder_torque"] = float(np.max(np.abs(tr["torque_shoulder_Nm"])) / bounds.shoulder_torque_Nm - 1.0)
+    g["hip_torque"] = float(np.max(np.abs(tr["torque_hip_Nm"])) / bounds.hip_torque_Nm - 1.0)
+    for name, col, bound in (
+        ("shoulder_power", "power_shoulder_W", bounds.shoulder_power_W),
+        ("hip_power", "power_hip_W", bounds.hip_power_W),
+        ("hand_power", "power_hand_W", bounds.hand_power_W),
+    ):
+        if bound is not None:
+            g[name] = float(np.max(np.abs(tr[col])) / bound - 1.0)
+    force = np.asarray(tr["pole_force_N"])
+    g["pole_pushes"] = float(-np.min(force) / max(float(np.max(force)), 1.0))
+    return {k: (v if math.isfinite(v) else 1e6) for k, v in g.items()}
+
+
+def _scale(bound_rad: float) -> float:
+    """Joint limits are normalised by their magnitude (1 rad for a limit at zero)."""
+    return abs(bound_rad) if bound_rad != 0.0 else 1.0
+
+
+def max_violation(g: dict[str, float]) -> float:
+    return max(0.0, max(g.values()))
+
+
+def feasible(g: dict[str, float]) -> bool:
+    return max_violation(g) <= FEASIBILITY_TOL

@@ -1,0 +1,133 @@
+"""Optimisation jobs: scenario + bounds + optimiser settings, loaded from TOML.
+
+A job file is a scenario file (`[scenario]`, see mjvault.config) with two more tables:
+
+    [optimizer]          # Settings fields; unknown keys are errors
+    seed = 1
+    workers = 2
+
+    [bounds]             # constraints.Bounds fields; false switches an optional bound off
+    shoulder_power_W = false
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import numbers
+
+from mjvault.config import ConfigError, read_toml, scenario_from_table
+from mjvault.optimize.constraints import Bounds
+from mjvault.scenario import BENCHMARK, Scenario
+
+SECTIONS = ("scenario", "optimizer", "bounds")
+_OPTIONAL_BOUNDS = ("shoulder_power_W", "hip_power_W", "hand_power_W")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Optimiser settings. Budgets count vault simulations."""
+
+    seed: int = 1
+    workers: int = 2
+    popsize: int = 16
+    seed_evaluations: int = 1600  # feedback-tracker phase (finds a complete vault)
+    seed_sigma0: float = 0.6
+    evaluations: int = 3200  # open-loop CMA-ES phase
+    sigma0: float = 0.05  # in units of each joint's torque bound
+    basis_duration_s: float = 1.0  # Chebyshev nodes of the torque basis span [0, this]
+    penalty_m: float = 30.0  # metres of height per unit of normalised violation
+    slsqp_iterations: int = 25
+
+    def __post_init__(self):
+        ints = ("seed", "workers", "popsize", "seed_evaluations", "evaluations",
+                "slsqp_iterations")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ConfigError(f"optimizer.{f.name}", f"must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ConfigError(f"optimizer.{f.name}", f"must be finite, got {value!r}")
+            if f.name in ints:
+                if int(value) != value:
+                    raise ConfigError(f"optimizer.{f.name}", f"must be an integer, got {value!r}")
+                object.__setattr__(self, f.name, int(value))
+        for name, lo in (("workers", 1), ("popsize", 4), ("seed_evaluations", 0),
+                         ("evaluations", 0), ("slsqp_iterations", 0), ("seed", 0)):
+            if getattr(self, name) < lo:
+                raise ConfigError(f"optimizer.{name}", f"must be ≥ {lo}, got {getattr(self, name)}")
+        for name in ("seed_sigma0", "sigma0", "basis_duration_s", "penalty_m"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"optimizer.{name}", f"must be positive, got {getattr(self, name)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    scenario: Scenario = BENCHMARK
+    settings: Settings = Settings()
+    bounds: Bounds = Bounds()
+
+    def replace_settings(self, **changes) -> "Job":
+        return dataclasses.replace(self, settings=dataclasses.replace(self.settings, **changes))
+
+    def as_dict(self) -> dict:
+        return {
+            "scenario": dataclasses.asdict(self.scenario),
+            "optimizer": dataclasses.asdict(self.settings),
+            "bounds": dataclasses.asdict(self.bounds),
+        }
+
+    def digest(self, *, ignore=("workers",)) -> str:
+        """Hash of everything that determines the result (workers do not)."""
+        d = self.as_dict()
+        for key in ignore:
+            d["optimizer"].pop(key, None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def load_job(path) -> Job:
+    doc = read_toml(path, allowed_sections=SECTIONS)
+    scenario = scenario_from_table(doc.get("scenario", {}), path=path)
+    settings = _dataclass_from_table(Settings, doc.get("optimizer", {}), "optimizer", path)
+    bounds_table = dict(doc.get("bounds", {}))
+    for key, value in list(bounds_table.items()):
+        if value is False:
+            if key not in _OPTIONAL_BOUNDS:
+                raise ConfigError(f"bounds.{key}", "only power bounds can be switched off",
+                                  path=path)
+            bounds_table[key] = None
+    bounds = _dataclass_from_table(Bounds, bounds_table, "bounds", path)
+    _check_bounds(bounds, path)
+    return Job(scenario, settings, bounds)
+
+
+def _dataclass_from_table(cls, table, section, path):
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in names:
+            raise ConfigError(f"{section}.{key}", "unknown key", path=path)
+    try:
+        return cls(**table)
+    except ConfigError as exc:
+        raise ConfigError(exc.field, exc.message, path=path) from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(section, str(exc), path=path) from None
+
+
+def _check_bounds(bounds: Bounds, path):
+    for f in dataclasses.fields(bounds):
+        value = getattr(bounds, f.name)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+            raise ConfigError(f"bounds.{f.name}", f"must be a finite number, got {value!r}", path=path)
+        if f.name.endswith(("_Nm", "_W")) and value <= 0:
+            raise ConfigError(f"bounds.{f.name}", f"must be positive, got {value!r}", path=path)
+    if bounds.shoulder_min_rad >= bounds.shoulder_max_rad:
+        raise ConfigError("bounds.shoulder_min_rad", "must be below shoulder_max_rad", path=path)
+    if bounds.hip_min_rad >= bounds.hip_max_rad:
+        raise ConfigError("bounds.hip_min_rad", "must be below hip_max_rad", path=path)
+    if bounds.bar_x_min_m >= bounds.bar_x_max_m:
+        raise ConfigError("bounds.bar_x_min_m", "must be below bar_x_max_m", path=path)

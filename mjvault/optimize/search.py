@@ -1,0 +1,391 @@
+"""The optimisation of the 21 torque coefficients: seed → CMA-ES → SLSQP.
+
+1. **Seed** (no hand-made guess): CMA-ES over a saturating PD tracker's joint-angle
+   references and an open-loop hand torque (`feedback.Tracker`), scored like the real
+   problem. Its best vault's applied torques, fitted to poly6, start phase 2.
+2. **CMA-ES** (pycma) on the open-loop poly6 torques in the node basis
+   (`basis.NodeBasis`), constraints by a penalty of `penalty_m` metres per unit of
+   summed normalised violation, which ranks feasible vaults by height.
+3. **SLSQP** (scipy) polishing from the best feasible point with every constraint
+   g ≤ 0 explicit and forward-difference gradients; its answer is re-simulated and kept
+   only if it really is feasible and higher.
+
+`optimize(job)` is a plain function (job in, result out). Populations and gradients are
+evaluated in worker processes; the result does not depend on their number. With
+`out_dir` every generation is checkpointed atomically and `resume=True` continues a
+killed run to the same result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import multiprocessing
+import os
+import pickle
+import time
+
+import cma
+import numpy as np
+import scipy.optimize
+
+from mjvault import io
+from mjvault.optimize import constraints
+from mjvault.optimize.basis import NodeBasis
+from mjvault.optimize.feedback import Tracker, fit_poly6
+from mjvault.optimize.job import Job
+from mjvault.optimize.problem import Evaluation, evaluate
+from mjvault.simulate import simulate
+from mjvault.torques import Poly6Torques
+
+CHECKPOINT_FILE = "checkpoint.pkl"
+CHECKPOINT_VERSION = 1
+_SEED_KNOTS = 8
+_SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
+_FD_STEP = 1e-5  # forward-difference step in basis units (torques of ~1e-5 of the bound)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed (corrupt or from another job)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeResult:
+    torques: Poly6Torques
+    height_m: float
+    feasible: bool
+    max_violation: float
+    constraints: dict[str, float]
+    evaluations: int
+    wall_s: float
+    seed: int
+    stop_reason: str
+    release_time_s: float
+    apex_x_m: float
+    history: tuple[dict, ...] = dataclasses.field(repr=False)
+
+
+# ---------------------------------------------------------------------------------------
+# Parametrisations of the two phases.
+
+def tracker_from_vector(x, settings) -> Tracker:
+    x = np.asarray(x, dtype=float)
+    k = _SEED_KNOTS
+    knots = tuple(np.linspace(0.0, 1.4 * settings.basis_duration_s, k))
+    return Tracker(
+        knot_times_s=knots,
+        shoulder_ref_rad=(0.0,) + tuple(x[0:k - 1]),
+        hip_ref_rad=(0.0,) + tuple(x[k - 1:2 * k - 2]),
+        hand_torque_Nm=tuple(100.0 * x[2 * k - 2:3 * k - 2]),
+    )
+
+
+def _basis(job: Job) -> NodeBasis:
+    b = job.bounds
+    return NodeBasis(job.settings.basis_duration_s,
+                     (b.hand_torque_Nm, b.shoulder_torque_Nm, b.hip_torque_Nm))
+
+
+def _controls(job: Job, phase: str, x):
+    if phase == "seed":
+        return tracker_from_vector(x, job.settings)
+    return _basis(job).to_torques(x)
+
+
+def penalised(e: Evaluation, penalty_m: float) -> float:
+    """Objective for CMA-ES: −height + penalty × Σ max(g, 0) (m; lower is better)."""
+    violation = sum(max(v, 0.0) for v in e.g.values())
+    height = e.height_m if math.isfinite(e.height_m) else 0.0
+    return -height + penalty_m * violation
+
+
+# ---------------------------------------------------------------------------------------
+# Evaluation, in-process or in workers.
+
+_WORKER_JOB: Job | None = None
+
+
+def _init_worker(job: Job):
+    global _WORKER_JOB
+    _WORKER_JOB = job
+
+
+def _evaluate_in_worker(task):
+    phase, x = task
+    job = _WORKER_JOB
+    return evaluate(job.scenario, _controls(job, phase, x), job.bounds)
+
+
+class _Evaluator:
+    def __init__(self, job: Job):
+        self.job = job
+        self.count = 0
+        workers = job.settings.workers
+        self.pool = None
+        if workers > 1:
+            ctx = multiprocessing.get_context("fork")
+            self.pool = ctx.Pool(workers, initializer=_init_worker, initargs=(job,))
+
+    def __call__(self, phase, xs) -> list[Evaluation]:
+        tasks = [(phase, np.asarray(x, dtype=float)) for x in xs]
+        self.count += len(tasks)
+        if self.pool is None:
+            _init_worker(self.job)
+            return [_evaluate_in_worker(t) for t in tasks]
+        return self.pool.map(_evaluate_in_worker, tasks, chunksize=max(1, len(tasks) // (4 * self.job.settings.workers)))
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+
+
+# ---------------------------------------------------------------------------------------
+# State, checkpoint, progress.
+
+@dataclasses.dataclass
+class _State:
+    digest: str
+    phase: str = "seed"  # seed → cmaes → slsqp → done
+    es: object = None
+    best_x: np.ndarray | None = None  # best penalised point of the current phase
+    best_f: float = math.inf
+    best_feasible_x: np.ndarray | None = None  # open-loop phases only
+    best_feasible_h: float = -math.inf
+    seed_torques: Poly6Torques | None = None
+    evaluations: int = 0
+    wall_s: float = 0.0
+    history: list = dataclasses.field(default_factory=list)
+    # pycma samples from numpy's global generator (seeded by its "seed" option); its
+    # state travels with the checkpoint so a resumed run draws the same populations.
+    numpy_random_state: tuple | None = None
+
+
+def _save(out_dir, state: _State):
+    if out_dir is None:
+        return
+    state.numpy_random_state = np.random.get_state()
+    payload = {"version": CHECKPOINT_VERSION, "state": state}
+    io.write_bytes_atomically(os.path.join(out_dir, CHECKPOINT_FILE), pickle.dumps(payload))
+
+
+def _load(out_dir, digest) -> _State:
+    path = os.path.join(out_dir, CHECKPOINT_FILE)
+    try:
+        with open(path, "rb") as fh:
+            payload = pickle.load(fh)
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: no checkpoint to resume") from None
+    except Exception as exc:  # any unpickling failure means a corrupt file
+        raise CheckpointError(f"{path}: corrupt checkpoint ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path}: not an mjvault checkpoint of version {CHECKPOINT_VERSION}")
+    state = payload["state"]
+    if not isinstance(state, _State) or state.digest != digest:
+        raise CheckpointError(f"{path}: checkpoint belongs to a different job or seed")
+    if state.numpy_random_state is not None:
+        np.random.set_state(state.numpy_random_state)
+    return state
+
+
+def _progress_line(state: _State, gen: int, budget_left: int, rate: float) -> str:
+    best = f"{state.best_feasible_h:.3f} m" if state.best_feasible_x is not None else "none yet"
+    eta = budget_left / rate if rate > 0 else float("nan")
+    last = state.history[-1] if state.history else {}
+    return (f"{state.phase:6s} gen {gen:4d} | best feasible {best} | "
+            f"max violation {last.get('max_violation', float('nan')):.4f} | "
+            f"{rate:6.1f} eval/s | ETA {eta:5.0f} s")
+
+
+# ---------------------------------------------------------------------------------------
+
+def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None) -> OptimizeResult:
+    """Run the whole search for `job`; see the module docstring.
+
+    progress: optional callable receiving one human-readable line per generation.
+    """
+    digest = job.digest()
+    state = _load(out_dir, digest) if resume else _State(digest)
+    evaluator = _Evaluator(job)
+    t_start = time.perf_counter() - state.wall_s
+    try:
+        if state.phase == "seed":
+            _run_cmaes(job, state, evaluator, "seed", out_dir, progress, t_start)
+            _finish_seed(job, state, evaluator)
+            _checkpoint(out_dir, state, t_start)
+        if state.phase == "cmaes":
+            _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
+            state.phase = "slsqp"
+            _checkpoint(out_dir, state, t_start)
+        if state.phase == "slsqp":
+            _run_slsqp(job, state, evaluator, progress)
+            state.phase = "done"
+            _checkpoint(out_dir, state, t_start)
+    finally:
+        evaluator.close()
+    return _final(job, state, t_start)
+
+
+def _checkpoint(out_dir, state, t_start):
+    state.wall_s = time.perf_counter() - t_start
+    _save(out_dir, state)
+
+
+def _new_es(job: Job, phase: str, x0):
+    s = job.settings
+    sigma = s.seed_sigma0 if phase == "seed" else s.sigma0
+    budget = s.seed_evaluations if phase == "seed" else s.evaluations
+    opts = {
+        "seed": s.seed + (0 if phase == "seed" else 1000),
+        "popsize": s.popsize,
+        "maxfevals": budget,
+        "verbose": -9,
+        "tolfun": 1e-9,
+        "tolx": 1e-10,
+    }
+    return cma.CMAEvolutionStrategy(np.asarray(x0, dtype=float), sigma, opts)
+
+
+def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
+    s = job.settings
+    budget = s.seed_evaluations if phase == "seed" else s.evaluations
+    if budget == 0:
+        return
+    if state.es is None:
+        x0 = np.zeros(_SEED_DIM) if phase == "seed" else _basis(job).from_torques(state.seed_torques)
+        state.es = _new_es(job, phase, x0)
+        state.best_x, state.best_f = np.asarray(x0, dtype=float), math.inf
+    es = state.es
+    rate_t0, rate_n0 = time.perf_counter(), evaluator.count
+    while not es.stop():
+        xs = es.ask()
+        evals = evaluator(phase, xs)
+        fs = [penalised(e, s.penalty_m) for e in evals]
+        for x, e, f in zip(xs, evals, fs):
+            if f < state.best_f:
+                state.best_f, state.best_x = f, np.array(x)
+            if phase != "seed" and e.feasible and e.height_m > state.best_feasible_h:
+                state.best_feasible_h, state.best_feasible_x = e.height_m, np.array(x)
+        es.tell(xs, fs)
+        state.evaluations += len(xs)
+        i_best = int(np.argmin(fs))
+        state.history.append({
+            "phase": phase,
+            "generation": es.countiter,
+            "evaluations": state.evaluations,
+            "best_height_m": state.best_feasible_h if state.best_feasible_x is not None else math.nan,
+            "generation_best_height_m": evals[i_best].height_m,
+            "max_violation": evals[i_best].max_violation,
+            "best_penalised_m": state.best_f,
+            "sigma": float(es.sigma),
+            "wall_s": time.perf_counter() - t_start,
+        })
+        _checkpoint(out_dir, state, t_start)
+        if progress is not None:
+            rate = (evaluator.count - rate_n0) / max(time.perf_counter() - rate_t0, 1e-9)
+            left = max(budget - es.countevals, 0)
+            progress(_progress_line(state, es.countiter, left, rate))
+
+
+def _finish_seed(job, state, evaluator):
+    """Fit poly6 to the best tracker vault's applied torques (over its duration)."""
+    s = job.settings
+    x = state.best_x if state.best_x is not None else np.zeros(_SEED_DIM)
+    res = simulate(job.scenario, tracker_from_vector(x, s))
+    tr = res.trajectory
+    applied = np.stack([tr["torque_hand_Nm"], tr["torque_shoulder_Nm"], tr["torque_hip_Nm"]])
+    state.seed_torques = fit_poly6(tr["t_s"], applied)
+    state.evaluations += 1
+    state.phase = "cmaes"
+    state.es = None
+    state.best_x, state.best_f = None, math.inf
+
+
+def _run_slsqp(job, state, evaluator, progress):
+    """Polish the best feasible point; accept only a re-checked feasible improvement."""
+    s = job.settings
+    if s.slsqp_iterations == 0 or state.best_feasible_x is None:
+        return
+    x0 = np.array(state.best_feasible_x)
+    names = None
+    cache: dict[bytes, Evaluation] = {}
+
+    def get(points):
+        todo = [p for p in points if p.tobytes() not in cache]
+        for p, e in zip(todo, evaluator("cmaes", todo)):
+            cache[p.tobytes()] = e
+        state.evaluations += len(todo)
+        return [cache[p.tobytes()] for p in points]
+
+    def with_gradient(x):
+        x = np.asarray(x, dtype=float)
+        pts = [x] + [x + _FD_STEP * np.eye(len(x))[i] for i in range(len(x))]
+        return get(pts)
+
+    def fun(x):
+        return -get([np.asarray(x, dtype=float)])[0].height_m
+
+    def jac(x):
+        evals = with_gradient(x)
+        return -np.array([(e.height_m - evals[0].height_m) / _FD_STEP for e in evals[1:]])
+
+    def cons(x):
+        g = get([np.asarray(x, dtype=float)])[0].g
+        return -np.array([g[k] for k in names])
+
+    def cons_jac(x):
+        evals = with_gradient(x)
+        g0 = np.array([evals[0].g[k] for k in names])
+        return -np.array([[(e.g[k] - g0[j]) / _FD_STEP for j, k in enumerate(names)]
+                          for e in evals[1:]]).T
+
+    names = sorted(get([x0])[0].g)
+    scipy.optimize.minimize(
+        fun, x0, jac=jac, method="SLSQP",
+        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+        options={"maxiter": s.slsqp_iterations, "ftol": 1e-7},
+    )
+    # SLSQP can report success at an infeasible point: re-check every point it visited.
+    for key, e in cache.items():
+        if e.feasible and e.height_m > state.best_feasible_h:
+            state.best_feasible_h = e.height_m
+            state.best_feasible_x = np.frombuffer(key, dtype=float).copy()
+    state.history.append({
+        "phase": "slsqp",
+        "generation": 0,
+        "evaluations": state.evaluations,
+        "best_height_m": state.best_feasible_h,
+        "generation_best_height_m": state.best_feasible_h,
+        "max_violation": 0.0,
+        "best_penalised_m": -state.best_feasible_h,
+        "sigma": math.nan,
+        "wall_s": math.nan,
+    })
+    if progress is not None:
+        progress(f"slsqp  done   | best feasible {state.best_feasible_h:.3f} m | "
+                 f"{len(cache)} evaluations")
+
+
+def _final(job, state, t_start) -> OptimizeResult:
+    if state.best_feasible_x is not None:
+        x = state.best_feasible_x
+    elif state.best_x is not None:
+        x = state.best_x
+    else:
+        x = _basis(job).from_torques(state.seed_torques or Poly6Torques())
+    torques = _basis(job).to_torques(x)
+    e = evaluate(job.scenario, torques, job.bounds)
+    return OptimizeResult(
+        torques=torques,
+        height_m=e.height_m,
+        feasible=e.feasible,
+        max_violation=e.max_violation,
+        constraints=e.g,
+        evaluations=state.evaluations,
+        wall_s=time.perf_counter() - t_start,
+        seed=job.settings.seed,
+        stop_reason=e.stop_reason,
+        release_time_s=e.release_time_s,
+        apex_x_m=e.apex_x_m,
+        history=tuple(state.history),
+    )
