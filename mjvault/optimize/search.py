@@ -25,12 +25,10 @@ import os
 import pickle
 import time
 
-import cma
 import numpy as np
-import scipy.optimize
 
 from mjvault import io
-from mjvault.optimize import constraints
+from mjvault.optimize import adapters, constraints
 from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.feedback import Tracker, fit_poly6
 from mjvault.optimize.job import Job
@@ -42,7 +40,6 @@ CHECKPOINT_FILE = "checkpoint.pkl"
 CHECKPOINT_VERSION = 1
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
-_FD_STEP = 1e-5  # forward-difference step in basis units (torques of ~1e-5 of the bound)
 
 
 class CheckpointError(ValueError):
@@ -94,9 +91,8 @@ def _controls(job: Job, phase: str, x):
 
 def penalised(e: Evaluation, penalty_m: float) -> float:
     """Objective for CMA-ES: −height + penalty × Σ max(g, 0) (m; lower is better)."""
-    violation = sum(max(v, 0.0) for v in e.g.values())
     height = e.height_m if math.isfinite(e.height_m) else 0.0
-    return -height + penalty_m * violation
+    return adapters.penalised(-height, list(e.g.values()), penalty_m)
 
 
 # ---------------------------------------------------------------------------------------
@@ -156,15 +152,11 @@ class _State:
     evaluations: int = 0
     wall_s: float = 0.0
     history: list = dataclasses.field(default_factory=list)
-    # pycma samples from numpy's global generator (seeded by its "seed" option); its
-    # state travels with the checkpoint so a resumed run draws the same populations.
-    numpy_random_state: tuple | None = None
 
 
 def _save(out_dir, state: _State):
     if out_dir is None:
         return
-    state.numpy_random_state = np.random.get_state()
     payload = {"version": CHECKPOINT_VERSION, "state": state}
     io.write_bytes_atomically(os.path.join(out_dir, CHECKPOINT_FILE), pickle.dumps(payload))
 
@@ -183,8 +175,6 @@ def _load(out_dir, digest) -> _State:
     state = payload["state"]
     if not isinstance(state, _State) or state.digest != digest:
         raise CheckpointError(f"{path}: checkpoint belongs to a different job or seed")
-    if state.numpy_random_state is not None:
-        np.random.set_state(state.numpy_random_state)
     return state
 
 
@@ -218,7 +208,7 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None) -> 
             state.phase = "slsqp"
             _checkpoint(out_dir, state, t_start)
         if state.phase == "slsqp":
-            _run_slsqp(job, state, evaluator, progress)
+            _run_slsqp(job, state, evaluator, progress, t_start)
             state.phase = "done"
             _checkpoint(out_dir, state, t_start)
     finally:
@@ -233,17 +223,13 @@ def _checkpoint(out_dir, state, t_start):
 
 def _new_es(job: Job, phase: str, x0):
     s = job.settings
-    sigma = s.seed_sigma0 if phase == "seed" else s.sigma0
-    budget = s.seed_evaluations if phase == "seed" else s.evaluations
-    opts = {
-        "seed": s.seed + (0 if phase == "seed" else 1000),
-        "popsize": s.popsize,
-        "maxfevals": budget,
-        "verbose": -9,
-        "tolfun": 1e-9,
-        "tolx": 1e-10,
-    }
-    return cma.CMAEvolutionStrategy(np.asarray(x0, dtype=float), sigma, opts)
+    return adapters.CMAES(
+        x0,
+        s.seed_sigma0 if phase == "seed" else s.sigma0,
+        seed=s.seed + (0 if phase == "seed" else 1000),
+        popsize=s.popsize,
+        max_evaluations=s.seed_evaluations if phase == "seed" else s.evaluations,
+    )
 
 
 def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
@@ -271,20 +257,20 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
         i_best = int(np.argmin(fs))
         state.history.append({
             "phase": phase,
-            "generation": es.countiter,
+            "generation": es.generation,
             "evaluations": state.evaluations,
             "best_height_m": state.best_feasible_h if state.best_feasible_x is not None else math.nan,
             "generation_best_height_m": evals[i_best].height_m,
             "max_violation": evals[i_best].max_violation,
             "best_penalised_m": state.best_f,
-            "sigma": float(es.sigma),
+            "sigma": es.sigma,
             "wall_s": time.perf_counter() - t_start,
         })
         _checkpoint(out_dir, state, t_start)
         if progress is not None:
             rate = (evaluator.count - rate_n0) / max(time.perf_counter() - rate_t0, 1e-9)
-            left = max(budget - es.countevals, 0)
-            progress(_progress_line(state, es.countiter, left, rate))
+            left = max(budget - es.evaluations, 0)
+            progress(_progress_line(state, es.generation, left, rate))
 
 
 def _finish_seed(job, state, evaluator):
@@ -301,69 +287,38 @@ def _finish_seed(job, state, evaluator):
     state.best_x, state.best_f = None, math.inf
 
 
-def _run_slsqp(job, state, evaluator, progress):
-    """Polish the best feasible point; accept only a re-checked feasible improvement."""
+def _run_slsqp(job, state, evaluator, progress, t_start):
+    """Polish the best feasible point; keep only a re-checked feasible improvement."""
     s = job.settings
     if s.slsqp_iterations == 0 or state.best_feasible_x is None:
         return
-    x0 = np.array(state.best_feasible_x)
     names = None
-    cache: dict[bytes, Evaluation] = {}
 
-    def get(points):
-        todo = [p for p in points if p.tobytes() not in cache]
-        for p, e in zip(todo, evaluator("cmaes", todo)):
-            cache[p.tobytes()] = e
-        state.evaluations += len(todo)
-        return [cache[p.tobytes()] for p in points]
+    def batch(points):
+        nonlocal names
+        evals = evaluator("cmaes", points)
+        names = names or sorted(evals[0].g)
+        return [(-e.height_m, [e.g[k] for k in names]) for e in evals]
 
-    def with_gradient(x):
-        x = np.asarray(x, dtype=float)
-        pts = [x] + [x + _FD_STEP * np.eye(len(x))[i] for i in range(len(x))]
-        return get(pts)
-
-    def fun(x):
-        return -get([np.asarray(x, dtype=float)])[0].height_m
-
-    def jac(x):
-        evals = with_gradient(x)
-        return -np.array([(e.height_m - evals[0].height_m) / _FD_STEP for e in evals[1:]])
-
-    def cons(x):
-        g = get([np.asarray(x, dtype=float)])[0].g
-        return -np.array([g[k] for k in names])
-
-    def cons_jac(x):
-        evals = with_gradient(x)
-        g0 = np.array([evals[0].g[k] for k in names])
-        return -np.array([[(e.g[k] - g0[j]) / _FD_STEP for j, k in enumerate(names)]
-                          for e in evals[1:]]).T
-
-    names = sorted(get([x0])[0].g)
-    scipy.optimize.minimize(
-        fun, x0, jac=jac, method="SLSQP",
-        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-        options={"maxiter": s.slsqp_iterations, "ftol": 1e-7},
-    )
-    # SLSQP can report success at an infeasible point: re-check every point it visited.
-    for key, e in cache.items():
-        if e.feasible and e.height_m > state.best_feasible_h:
-            state.best_feasible_h = e.height_m
-            state.best_feasible_x = np.frombuffer(key, dtype=float).copy()
+    polished = adapters.slsqp_polish(batch, state.best_feasible_x, maxiter=s.slsqp_iterations,
+                                     feasibility_tol=constraints.FEASIBILITY_TOL)
+    state.evaluations += polished.visited
+    if -polished.f > state.best_feasible_h:
+        state.best_feasible_h, state.best_feasible_x = -polished.f, polished.x
     state.history.append({
         "phase": "slsqp",
         "generation": 0,
         "evaluations": state.evaluations,
         "best_height_m": state.best_feasible_h,
-        "generation_best_height_m": state.best_feasible_h,
+        "generation_best_height_m": -polished.f,
         "max_violation": 0.0,
         "best_penalised_m": -state.best_feasible_h,
         "sigma": math.nan,
-        "wall_s": math.nan,
+        "wall_s": time.perf_counter() - t_start,
     })
     if progress is not None:
         progress(f"slsqp  done   | best feasible {state.best_feasible_h:.3f} m | "
-                 f"{len(cache)} evaluations")
+                 f"{polished.visited} evaluations")
 
 
 def _final(job, state, t_start) -> OptimizeResult:
