@@ -67,11 +67,11 @@ def hand_velocity(seg: Segments, q, v):
     return v[..., 0:2] + seg.l1_m * np.stack([np.cos(a1) * w1, -np.sin(a1) * w1], axis=-1)
 
 
-def whole_body_com(seg: Segments, q, v):
-    """Whole-body COM position and velocity, each (..., 2)."""
+def whole_body_com(seg: Segments, q, v, *, pts=None):
+    """Whole-body COM position and velocity, each (..., 2). `pts`: points(seg, q) if known."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    p = points(seg, q)
+    p = points(seg, q) if pts is None else pts
     (va, vt, vl), _ = _com_velocities(seg, q, v)
     m1, m2, m3 = seg.masses_kg
     total = seg.total_mass_kg
@@ -80,11 +80,11 @@ def whole_body_com(seg: Segments, q, v):
     return com, vcom
 
 
-def energy(seg: Segments, q, v, *, gravity_mps2: float = GRAVITY_MPS2):
+def energy(seg: Segments, q, v, *, gravity_mps2: float = GRAVITY_MPS2, pts=None):
     """(kinetic, potential) energy of the vaulter, J; potential zero at z = 0."""
     q = np.asarray(q, dtype=float)
     v = np.asarray(v, dtype=float)
-    p = points(seg, q)
+    p = points(seg, q) if pts is None else pts
     vels, omegas = _com_velocities(seg, q, v)
     kinetic = 0.0
     for mass, inertia, vel, w in zip(seg.masses_kg, seg.inertias_kgm2, vels, omegas):

@@ -41,7 +41,7 @@ def _base_xml() -> str:
     return model_path().read_text()
 
 
-def build_spec(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "RK4"):
+def build_spec(seg: Segments, *, timestep_s: float = 0.01, integrator: str = "RK4"):
     """An MjSpec of the scene with this vaulter's segment properties."""
     spec = mujoco.MjSpec.from_file(str(model_path()))
     spec.option.timestep = timestep_s
@@ -70,6 +70,6 @@ def build_spec(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "R
     return spec
 
 
-def build_model(seg: Segments, *, timestep_s: float = 0.005, integrator: str = "RK4"):
+def build_model(seg: Segments, *, timestep_s: float = 0.01, integrator: str = "RK4"):
     """Compiled `mujoco.MjModel` for this vaulter."""
     return build_spec(seg, timestep_s=timestep_s, integrator=integrator).compile()

@@ -30,7 +30,7 @@ class Scenario:
 
     The defaults are the benchmark of DESIGN §5: thesis Table 1 vaulter and pole, a
     realistic elite take-off (chord 0.95 L at 29°, body 0.4 rad from vertical,
-    take-off angle 18°), 57.03 J/kg with no plant loss, RK4 at 5 ms.
+    take-off angle 18°), 57.03 J/kg with no plant loss, RK4 at 10 ms.
     """
 
     # Pole (thesis Table 1).
@@ -54,7 +54,7 @@ class Scenario:
     # Vault end and integration.
     release_chord_fraction: float = 0.97
     integrator: str = "RK4"
-    timestep_s: float = 0.005
+    timestep_s: float = 0.01  # quartering it moves the height < 0.1 mm (docs/MODEL.md)
     max_time_s: float = 3.0
 
     def __post_init__(self):

@@ -49,13 +49,24 @@ class Setup:
     segments: Segments
     initial: InitialState
     model: mujoco.MjModel = dataclasses.field(compare=False, repr=False)
+    # Scratch state reused by every vault (making one costs as much as 15 steps); each
+    # vault resets it completely, so results do not depend on what ran before.
+    data: mujoco.MjData = dataclasses.field(compare=False, repr=False)
+
+
+def _check_no_passive_forces(model: mujoco.MjModel):
+    """The step loop writes qfrc_passive outright; nothing else may contribute to it."""
+    if (model.jnt_stiffness.any() or model.dof_damping.any() or model.body_gravcomp.any()
+            or model.opt.density or model.opt.viscosity):
+        raise ValueError("the vaulter model must have no springs, dampers, gravcomp or fluid")
 
 
 @functools.lru_cache(maxsize=16)
 def setup(scenario: Scenario) -> Setup:
     seg = segments(scenario.body_mass_kg, scenario.body_height_m)
     model = build_model(seg, timestep_s=scenario.timestep_s, integrator=scenario.integrator)
-    return Setup(scenario, seg, initial_state(scenario, seg), model)
+    _check_no_passive_forces(model)
+    return Setup(scenario, seg, initial_state(scenario, seg), model, mujoco.MjData(model))
 
 
 class Controller(Protocol):
@@ -111,7 +122,7 @@ class _PoleForce:
 
         def callback(m, d):
             t = d.time
-            x, z, phi = qpos[0], qpos[1], qpos[2]
+            x, z, phi, _, _ = qpos.tolist()
             s, c = sin(phi), cos(phi)
             hx = x + l1 * s
             hz = z + l1 * c
@@ -147,12 +158,13 @@ class _PoleForce:
             uz = hz / chord
             fx = f_chord * ux - f_normal * uz
             fz = f_chord * uz + f_normal * ux
-            qfrc[0] += fx
-            qfrc[1] += fz
+            # Written, not added: the model has no other passive forces (checked in setup).
+            qfrc[0] = fx
+            qfrc[1] = fz
             # Moment about +y of the hand force about the arm COM, plus T1 on the arms.
-            qfrc[2] += l1 * c * fx - l1 * s * fz + t1
-            qfrc[3] += t2
-            qfrc[4] += t3
+            qfrc[2] = l1 * c * fx - l1 * s * fz + t1
+            qfrc[3] = t2
+            qfrc[4] = t3
 
         return callback
 
@@ -185,7 +197,8 @@ def simulate(scenario: Scenario, controls: Controls) -> VaultResult:
 def _integrate(su: Setup, controls: Controls):
     sc = su.scenario
     m = su.model
-    d = mujoco.MjData(m)
+    d = su.data
+    mujoco.mj_resetData(m, d)
     d.qpos[:] = su.initial.qpos
     d.qvel[:] = su.initial.qvel
     d.time = 0.0
@@ -291,11 +304,10 @@ def _locate_release(m, d, callback, t0, q0, v0, dt, c0, c1, target, l1):
     return t0 + best[0], best[1], best[2]
 
 
-def pole_along(su: Setup, t1, q):
-    """Pole quantities at recorded states with hand torques t1: dict of arrays."""
+def pole_along(su: Setup, t1, hand):
+    """Pole quantities at recorded hand positions (n, 2) and hand torques t1: dict of arrays."""
     sc = su.scenario
     length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
-    hand = kinematics.points(su.segments, q)["hand"]
     chord = np.hypot(hand[:, 0], hand[:, 1])
     out = poletable.table().evaluate(chord / length, t1 * length / stiffness)
     force = out["p"] * stiffness / length**2
@@ -327,7 +339,8 @@ def _trapezoid(y, x):
 def _result(su: Setup, controls: Controls, t, q, v, stop) -> VaultResult:
     seg = su.segments
     torque = torques_at(controls, t, q, v)
-    pole = pole_along(su, torque[0], q)
+    pts = kinematics.points(seg, q)
+    pole = pole_along(su, torque[0], pts["hand"])
     ok = pole["status"] == "ok"
     if not ok.all():
         # The state after the last completed step can already be one the pole cannot
@@ -335,6 +348,7 @@ def _result(su: Setup, controls: Controls, t, q, v, stop) -> VaultResult:
         n_ok = max(int(np.argmin(ok)), 1)
         t, q, v, torque = t[:n_ok], q[:n_ok], v[:n_ok], torque[:, :n_ok]
         pole = {k: val[:n_ok] for k, val in pole.items()}
+        pts = {k: val[:n_ok] for k, val in pts.items()}
         if not ok[0]:
             # Not even the take-off can be held with T1(0): report the pole as it was at
             # take-off (zero tip moment); the stop reason names the failure.
@@ -344,9 +358,8 @@ def _result(su: Setup, controls: Controls, t, q, v, stop) -> VaultResult:
             pole["beta"][0], pole["base_tangent"][0] = st.force_chord_angle_rad, st.base_tangent_rad
             pole["tip_tangent"][0] = st.tip_tangent_rad
     n_ok = len(t)
-    com, vcom = kinematics.whole_body_com(seg, q, v)
-    pts = kinematics.points(seg, q)
-    kinetic, potential = kinematics.energy(seg, q, v)
+    com, vcom = kinematics.whole_body_com(seg, q, v, pts=pts)
+    kinetic, potential = kinematics.energy(seg, q, v, pts=pts)
     e_vaulter = kinetic + potential
     hand = pole["hand"]
     vhand = kinematics.hand_velocity(seg, q, v)

@@ -16,7 +16,7 @@
 <mujoco model="vaulter">
   <include file="visual.xml"/>
   <compiler angle="radian" inertiafromgeom="false"/>
-  <option timestep="0.005" integrator="RK4" gravity="0 0 -9.81">
+  <option timestep="0.01" integrator="RK4" gravity="0 0 -9.81">
     <flag contact="disable"/>
   </option>
   <statistic center="0 0 2.5" extent="6"/>

@@ -20,9 +20,10 @@ POLETABLE_FAST_PATH_RTOL = 1e-15
 
 # Coupled simulation (mjvault.simulate).
 # DESIGN §5.5 / issue #2: the energy ledger must close to 0.1 % of the initial energy;
-# RK4 at 5 ms drifts ~0.1 J (DESIGN §8) and the trapezoid works are O(dt²).
+# RK4 at 10 ms drifts < 1 J (measured 0.04–0.5 J on optimised vaults) and the
+# trapezoid works are O(dt²).
 LEDGER_RTOL = 1e-3
-# dL_y/dt = M g x_com integrated by the trapezoid rule on the 5 ms samples: O(dt²)
+# dL_y/dt = M g x_com integrated by the trapezoid rule on the 10 ms samples: O(dt²)
 # quadrature error ~1e-5 of the momentum scale, RK4 error smaller still.
 ANGULAR_MOMENTUM_RTOL = 1e-4
 # The release sub-step is solved to |chord − target| ≤ 1e-13 target or a bracket of
@@ -34,35 +35,27 @@ STEP_CONVERGENCE_M = 1e-3
 # TMT reference dynamics (mjvault.reference.tmt).
 # Central differences with a step of 1e-6: truncation ~1e-12, rounding ~1e-10.
 TMT_DERIVATIVE_ATOL = 1e-8
-# Tᵀ M T against mj_fullM and eq. B.16 against mj_forward: the same rigid-body
-# mechanics in different arithmetic, condition number of the mass matrix ~1e3.
+# Eq. B.16 vs MuJoCo's mass matrix and mj_forward: same mechanics, round-off × condition ~1e3.
 TMT_MUJOCO_ACCEL_RTOL = 1e-9
 # Free flight: Newton's second law for the whole body from eq. B.16, round-off only.
 TMT_FREE_FLIGHT_ATOL = 1e-9
-# Zero-torque RK4 vault at 5 ms: measured drift 0.17 J of 4106 J (4e-5); the bound
-# leaves a factor 2.5.
+# Zero-torque RK4 vault at 5 ms: measured drift 0.17 J of 4106 J (4e-5), a factor 2.5 of margin.
 TMT_ENERGY_DRIFT_RTOL = 1e-4
-# Same quadrature (trapezoid on 5 ms samples) as ANGULAR_MOMENTUM_RTOL.
+# Same trapezoid quadrature on 5 ms samples as ANGULAR_MOMENTUM_RTOL.
 TMT_ANGULAR_MOMENTUM_RTOL = 1e-4
-# The simulator's pole table promises 1e-7 of the force (≈1.5e-4 N); over 0.9 s on
-# the 7.2 kg arms that moves the hands by ≤ ~1e-5 m (measured 1.3e-10 m, the table
-# being 4e-11 off along the vault); 100× inside the 1 mm of issue #3.
+# Pole table's 1e-7 force promise moves the hands ≤ ~1e-5 m in 0.9 s (measured 1.3e-10 m).
 TMT_HAND_ATOL_M = 1e-5
 # fsolve stops at a relative step of 1.49e-8 in (k, φ_tip); P ∝ A² amplifies it ~10×.
 TMT_FSOLVE_RTOL = 1e-6
 
 # Beam-chain pole (mjvault.reference.beamchain).
-# Newton stops at hinge-moment residuals of 1e-11 B/L; MuJoCo's own force sum
-# (springs + applied tip load) then balances to round-off of ~1e-12 B/L.
+# Newton stops at hinge moments of 1e-11 B/L; MuJoCo's force sum then balances to ~1e-12 B/L.
 CHAIN_STATIC_RESIDUAL_RTOL = 1e-9
 # At c/L = 1 − 1e-5 the large-deflection correction P/P_cr − 1 ≈ α²/8 ≈ 5e-6.
 CHAIN_EULER_LOAD_RTOL = 1e-4
-# Take-off velocities from central differences of static solves 1e-5 s apart:
-# truncation ~1e-9 m/s, Newton's 1e-13 L position tolerance / 1e-5 s ≈ 5e-8 m/s.
+# Take-off velocities by central differences 1e-5 s apart: Newton's 1e-13 L / 1e-5 s ≈ 5e-8 m/s.
 CHAIN_TAKEOFF_ATOL = 1e-6
-# Chain-model ledger over 0.3 s: measured residual 0.23 J of 3830 J (6e-5), the hinge
-# damping (τ_d = 1e-5 s) dissipating 0.05 J of it; a factor 3 of margin.
-CHAIN_LEDGER_RTOL = 2e-4
-# RK4 at half of its stability limit is converged: the default step and half of it
-# give heights 0.02 mm apart over the benchmark vault (16 links, 0.2 kg).
-CHAIN_STEP_CONVERGENCE_M = 1e-4
+# Undamped chain ledger over 0.3 s at the default RK4 step: measured 1.2 mJ of 3830 J (3e-7).
+CHAIN_LEDGER_RTOL = 2e-6
+# Default RK4 step vs half of it over 0.3 s (16 links, 0.2 kg): hands measured 3.4e-7 m apart.
+CHAIN_STEP_CONVERGENCE_M = 1e-5
