@@ -20,8 +20,7 @@ def imported_modules(path):
             yield from (a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module:
             yield node.module
-            if node.module == "mjvault":
-                yield from (f"mjvault.{a.name}" for a in node.names)
+            yield from (f"{node.module}.{a.name}" for a in node.names)
 
 
 def test_core_does_not_import_optimiser_io_plots_or_cli():
