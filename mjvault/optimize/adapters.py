@@ -45,6 +45,12 @@ class CMAES:
     def stop(self) -> bool:
         return bool(self.es.stop())
 
+    def extend(self, max_evaluations: int) -> None:
+        """Raise the evaluation budget (continuing a run that stopped on it)."""
+        self.es.opts["maxfevals"] = max_evaluations
+        if self.es.countiter > 0:  # pycma re-checks within an iteration only when told to
+            self.es.stop(check_in_same_iteration=True)
+
     def ask(self) -> list[np.ndarray]:
         return self.es.ask()
 

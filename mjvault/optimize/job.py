@@ -33,17 +33,19 @@ class Settings:
     seed: int = 1
     workers: int = 2
     popsize: int = 16
-    seed_evaluations: int = 1600  # feedback-tracker phase (finds a complete vault)
+    starts: int = 1  # independent seeds, each screened by a short open-loop CMA-ES
+    seed_evaluations: int = 2000  # per start: feedback-tracker phase (a complete vault)
     seed_sigma0: float = 0.6
-    evaluations: int = 3200  # open-loop CMA-ES phase
+    screen_evaluations: int = 1000  # per start: open-loop CMA-ES from the fitted seed
+    evaluations: int = 8000  # the best screened start continues for this many more
     sigma0: float = 0.05  # in units of each joint's torque bound
     basis_duration_s: float = 1.0  # Chebyshev nodes of the torque basis span [0, this]
     penalty_m: float = 30.0  # metres of height per unit of normalised violation
     slsqp_iterations: int = 25
 
     def __post_init__(self):
-        ints = ("seed", "workers", "popsize", "seed_evaluations", "evaluations",
-                "slsqp_iterations")
+        ints = ("seed", "workers", "popsize", "starts", "seed_evaluations",
+                "screen_evaluations", "evaluations", "slsqp_iterations")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -54,8 +56,9 @@ class Settings:
                 if int(value) != value:
                     raise ConfigError(f"optimizer.{f.name}", f"must be an integer, got {value!r}")
                 object.__setattr__(self, f.name, int(value))
-        for name, lo in (("workers", 1), ("popsize", 4), ("seed_evaluations", 0),
-                         ("evaluations", 0), ("slsqp_iterations", 0), ("seed", 0)):
+        for name, lo in (("workers", 1), ("popsize", 4), ("starts", 1), ("seed_evaluations", 1),
+                         ("screen_evaluations", 1), ("evaluations", 0), ("slsqp_iterations", 0),
+                         ("seed", 0)):
             if getattr(self, name) < lo:
                 raise ConfigError(f"optimizer.{name}", f"must be ≥ {lo}, got {getattr(self, name)}")
         for name in ("seed_sigma0", "sigma0", "basis_duration_s", "penalty_m"):

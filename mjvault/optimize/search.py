@@ -5,7 +5,9 @@
    problem. Its best vault's applied torques, fitted to poly6, start phase 2.
 2. **CMA-ES** (pycma) on the open-loop poly6 torques in the node basis
    (`basis.NodeBasis`), constraints by a penalty of `penalty_m` metres per unit of
-   summed normalised violation, which ranks feasible vaults by height.
+   summed normalised violation, which ranks feasible vaults by height. With
+   `starts` > 1, phases 1–2 run from several seeds for `screen_evaluations` each and
+   the best screened run continues for `evaluations` more.
 3. **SLSQP** (scipy) polishing from the best feasible point with every constraint
    g ≤ 0 explicit and forward-difference gradients; its answer is re-simulated and kept
    only if it really is feasible and higher.
@@ -140,15 +142,26 @@ class _Evaluator:
 # State, checkpoint, progress.
 
 @dataclasses.dataclass
+class _Run:
+    """One CMA-ES run and the best points it has seen."""
+
+    es: adapters.CMAES
+    best_x: np.ndarray
+    best_f: float = math.inf
+    best_feasible_x: np.ndarray | None = None
+    best_feasible_h: float = -math.inf
+
+
+@dataclasses.dataclass
 class _State:
     digest: str
-    phase: str = "seed"  # seed → cmaes → slsqp → done
-    es: object = None
-    best_x: np.ndarray | None = None  # best penalised point of the current phase
-    best_f: float = math.inf
-    best_feasible_x: np.ndarray | None = None  # open-loop phases only
-    best_feasible_h: float = -math.inf
+    phase: str = "seed"  # seed → screen (per start) → cmaes → slsqp → done
+    start: int = 0  # which of the `starts` independent seeds is being worked on
+    run: _Run | None = None  # the CMA-ES run in progress
+    screened: list = dataclasses.field(default_factory=list)  # finished screens (_Run)
     seed_torques: Poly6Torques | None = None
+    best_feasible_x: np.ndarray | None = None  # over everything open-loop so far
+    best_feasible_h: float = -math.inf
     evaluations: int = 0
     wall_s: float = 0.0
     history: list = dataclasses.field(default_factory=list)
@@ -182,7 +195,7 @@ def _progress_line(state: _State, gen: int, budget_left: int, rate: float) -> st
     best = f"{state.best_feasible_h:.3f} m" if state.best_feasible_x is not None else "none yet"
     eta = budget_left / rate if rate > 0 else float("nan")
     last = state.history[-1] if state.history else {}
-    return (f"{state.phase:6s} gen {gen:4d} | best feasible {best} | "
+    return (f"{state.phase:6s} start {state.start + 1} gen {gen:4d} | best feasible {best} | "
             f"max violation {last.get('max_violation', float('nan')):.4f} | "
             f"{rate:6.1f} eval/s | ETA {eta:5.0f} s")
 
@@ -198,10 +211,20 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None) -> 
     state = _load(out_dir, digest) if resume else _State(digest)
     evaluator = _Evaluator(job)
     t_start = time.perf_counter() - state.wall_s
+    s = job.settings
     try:
-        if state.phase == "seed":
-            _run_cmaes(job, state, evaluator, "seed", out_dir, progress, t_start)
-            _finish_seed(job, state, evaluator)
+        while state.phase in ("seed", "screen"):
+            if state.phase == "seed":
+                _run_cmaes(job, state, evaluator, "seed", out_dir, progress, t_start)
+                state.seed_torques = _fit_seed(job, state)
+                state.evaluations += 1
+                state.phase, state.run = "screen", None
+            else:
+                _run_cmaes(job, state, evaluator, "screen", out_dir, progress, t_start)
+                state.screened.append(state.run)
+                state.start += 1
+                state.phase = "seed" if state.start < s.starts else "cmaes"
+                state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
             _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
@@ -221,48 +244,66 @@ def _checkpoint(out_dir, state, t_start):
     _save(out_dir, state)
 
 
-def _new_es(job: Job, phase: str, x0):
+def _budget(job: Job, phase: str) -> int:
     s = job.settings
-    return adapters.CMAES(
-        x0,
-        s.seed_sigma0 if phase == "seed" else s.sigma0,
-        seed=s.seed + (0 if phase == "seed" else 1000),
-        popsize=s.popsize,
-        max_evaluations=s.seed_evaluations if phase == "seed" else s.evaluations,
-    )
+    return {"seed": s.seed_evaluations, "screen": s.screen_evaluations,
+            "cmaes": s.screen_evaluations + s.evaluations}[phase]
+
+
+def _new_run(job: Job, state: _State, phase: str) -> _Run:
+    s = job.settings
+    if phase == "seed":
+        x0, sigma = np.zeros(_SEED_DIM), s.seed_sigma0
+    else:
+        x0, sigma = _basis(job).from_torques(state.seed_torques), s.sigma0
+    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + (phase == "screen"),
+                        popsize=s.popsize, max_evaluations=_budget(job, phase))
+    return _Run(es, np.asarray(x0, dtype=float))
+
+
+def _best_screen(runs) -> _Run:
+    """The screened start to continue: highest feasible vault, else least penalised."""
+    feasible = [r for r in runs if r.best_feasible_x is not None]
+    if feasible:
+        run = max(feasible, key=lambda r: r.best_feasible_h)
+    else:
+        run = min(runs, key=lambda r: r.best_f)
+    return run
 
 
 def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
     s = job.settings
-    budget = s.seed_evaluations if phase == "seed" else s.evaluations
-    if budget == 0:
-        return
-    if state.es is None:
-        x0 = np.zeros(_SEED_DIM) if phase == "seed" else _basis(job).from_torques(state.seed_torques)
-        state.es = _new_es(job, phase, x0)
-        state.best_x, state.best_f = np.asarray(x0, dtype=float), math.inf
-    es = state.es
+    budget = _budget(job, phase)
+    if state.run is None:
+        state.run = _new_run(job, state, phase)
+    run = state.run
+    es = run.es
+    es.extend(budget)
+    basis_phase = "seed" if phase == "seed" else "cmaes"
     rate_t0, rate_n0 = time.perf_counter(), evaluator.count
     while not es.stop():
         xs = es.ask()
-        evals = evaluator(phase, xs)
+        evals = evaluator(basis_phase, xs)
         fs = [penalised(e, s.penalty_m) for e in evals]
         for x, e, f in zip(xs, evals, fs):
-            if f < state.best_f:
-                state.best_f, state.best_x = f, np.array(x)
-            if phase != "seed" and e.feasible and e.height_m > state.best_feasible_h:
-                state.best_feasible_h, state.best_feasible_x = e.height_m, np.array(x)
+            if f < run.best_f:
+                run.best_f, run.best_x = f, np.array(x)
+            if phase != "seed" and e.feasible and e.height_m > run.best_feasible_h:
+                run.best_feasible_h, run.best_feasible_x = e.height_m, np.array(x)
+                if e.height_m > state.best_feasible_h:
+                    state.best_feasible_h, state.best_feasible_x = e.height_m, np.array(x)
         es.tell(xs, fs)
         state.evaluations += len(xs)
         i_best = int(np.argmin(fs))
         state.history.append({
             "phase": phase,
+            "start": state.start,
             "generation": es.generation,
             "evaluations": state.evaluations,
             "best_height_m": state.best_feasible_h if state.best_feasible_x is not None else math.nan,
             "generation_best_height_m": evals[i_best].height_m,
             "max_violation": evals[i_best].max_violation,
-            "best_penalised_m": state.best_f,
+            "best_penalised_m": run.best_f,
             "sigma": es.sigma,
             "wall_s": time.perf_counter() - t_start,
         })
@@ -273,18 +314,12 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
             progress(_progress_line(state, es.generation, left, rate))
 
 
-def _finish_seed(job, state, evaluator):
-    """Fit poly6 to the best tracker vault's applied torques (over its duration)."""
-    s = job.settings
-    x = state.best_x if state.best_x is not None else np.zeros(_SEED_DIM)
-    res = simulate(job.scenario, tracker_from_vector(x, s))
+def _fit_seed(job, state) -> Poly6Torques:
+    """Poly6 fit to the best tracker vault's applied torques (over its duration)."""
+    res = simulate(job.scenario, tracker_from_vector(state.run.best_x, job.settings))
     tr = res.trajectory
     applied = np.stack([tr["torque_hand_Nm"], tr["torque_shoulder_Nm"], tr["torque_hip_Nm"]])
-    state.seed_torques = fit_poly6(tr["t_s"], applied)
-    state.evaluations += 1
-    state.phase = "cmaes"
-    state.es = None
-    state.best_x, state.best_f = None, math.inf
+    return fit_poly6(tr["t_s"], applied)
 
 
 def _run_slsqp(job, state, evaluator, progress, t_start):
@@ -307,6 +342,7 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
         state.best_feasible_h, state.best_feasible_x = -polished.f, polished.x
     state.history.append({
         "phase": "slsqp",
+        "start": state.start,
         "generation": 0,
         "evaluations": state.evaluations,
         "best_height_m": state.best_feasible_h,
@@ -324,8 +360,8 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
 def _final(job, state, t_start) -> OptimizeResult:
     if state.best_feasible_x is not None:
         x = state.best_feasible_x
-    elif state.best_x is not None:
-        x = state.best_x
+    elif state.run is not None and state.phase != "seed":
+        x = state.run.best_x
     else:
         x = _basis(job).from_torques(state.seed_torques or Poly6Torques())
     torques = _basis(job).to_torques(x)
