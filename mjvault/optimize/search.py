@@ -21,6 +21,7 @@ killed run to the same result.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import multiprocessing
 import os
@@ -202,13 +203,24 @@ def _progress_line(state: _State, gen: int, budget_left: int, rate: float) -> st
 
 # ---------------------------------------------------------------------------------------
 
-def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None) -> OptimizeResult:
+def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
+             initial_torques: Poly6Torques | None = None) -> OptimizeResult:
     """Run the whole search for `job`; see the module docstring.
 
     progress: optional callable receiving one human-readable line per generation.
+    initial_torques: start the open-loop phases from these torques instead of a
+      feedback-tracker seed (one start; e.g. the thesis' robustness test, Fig. 24).
     """
     digest = job.digest()
-    state = _load(out_dir, digest) if resume else _State(digest)
+    if initial_torques is not None:
+        digest += "-" + hashlib.sha256(repr(initial_torques.as_vector()).encode()).hexdigest()[:8]
+    if resume:
+        state = _load(out_dir, digest)
+    elif initial_torques is not None:
+        state = _State(digest, phase="screen", start=job.settings.starts - 1,
+                       seed_torques=initial_torques)
+    else:
+        state = _State(digest)
     evaluator = _Evaluator(job)
     t_start = time.perf_counter() - state.wall_s
     s = job.settings
