@@ -5,6 +5,8 @@
     mjvault optimize JOB.toml --out DIR [--seed N] [--workers N] [--resume] [--render] [--plot]
     mjvault render RUN_DIR --out renders/NAME.mp4 [--fps 30] [--width W --height H] [--slowmo K]
     mjvault plot RUN_DIR [--out DIR]
+    mjvault validate beam-chain [--links 8,16,32,64] [--json] [--out DIR]
+    mjvault validate tmt [--json]
 
 Exit status: 0 done; 1 the pole has no valid solution for valid inputs, or an
 unexpected error (one line; set MJVAULT_DEBUG=1 for the traceback); 2 bad input
@@ -168,7 +170,88 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument("--out", metavar="DIR", help="figure directory (default RUN_DIR/figures)")
     plot.set_defaults(run=_run_plot)
+
+    validate = commands.add_parser(
+        "validate",
+        help="check the simulator against its independent references",
+        description="Validation against independent references (docs/VALIDATION.md): the "
+        "MuJoCo beam-chain pole against the elastica, and the thesis' TMT equations of "
+        "motion against the MuJoCo model.",
+    )
+    checks = validate.add_subparsers(dest="check", required=True, metavar="check")
+    beam = checks.add_parser(
+        "beam-chain",
+        help="beam-chain pole vs elastica: static convergence and dynamic vaults",
+        description="Static chain vs elastica over chords 0.62-0.97 L and tip moments "
+        "-150...600 N m for each link count, with the observed order of convergence; then "
+        "the benchmark vault on a 32-link chain with light and realistic pole masses "
+        "against the massless pole (about a minute). Exit status 1 if an acceptance "
+        "criterion of issue #3 fails.",
+    )
+    beam.add_argument("--links", type=_link_counts, default=(8, 16, 32, 64), metavar="N,N,...",
+                      help="link counts of the static study (default 8,16,32,64)")
+    beam.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    beam.add_argument("--out", metavar="DIR",
+                      help="also write DIR/beam_chain.json and DIR/beamchain_convergence.png")
+    beam.set_defaults(run=_run_validate_beam_chain)
+    tmt = checks.add_parser(
+        "tmt",
+        help="TMT equations of motion vs the MuJoCo model, with timings",
+        description="The benchmark vault with the example torques integrated by the thesis' "
+        "TMT equations (numpy) and by the MuJoCo model at 5 and 10 ms: hand positions, "
+        "heights, wall times; and the thesis-style baseline (RK4 at 20 ms, fsolve). Exit "
+        "status 1 if the hands differ by more than 1 mm.",
+    )
+    tmt.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    tmt.set_defaults(run=_run_validate_tmt)
     return parser
+
+
+def _link_counts(text):
+    try:
+        links = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be comma-separated integers, got {text!r}"
+        ) from None
+    if min(links) < 2:
+        raise argparse.ArgumentTypeError(f"every link count must be at least 2, got {text!r}")
+    return links
+
+
+def _run_validate_beam_chain(args) -> int:
+    from mjvault import io, validate
+
+    out_dir = None
+    if args.out is not None:
+        try:
+            out_dir = io.prepare_out_dir(args.out)
+        except io.OutputError as exc:
+            raise UsageError(f"--out: {exc}") from None
+    report = validate.validate_beam_chain(args.links)
+    paths = ()
+    if out_dir is not None:
+        paths = io.write_files_atomically(out_dir, {"beam_chain.json": io.dumps_json(report)})
+        paths += (validate.write_convergence_plot(report, out_dir / "beamchain_convergence.png"),)
+    if args.json:
+        sys.stdout.write(io.dumps_json(report))
+    else:
+        print(validate.format_beam_chain(report))
+        for path in paths:
+            print(f"wrote           {path}")
+    passed = report["static_acceptance"]["passed"] and report["dynamic"]["acceptance"]["passed"]
+    return 0 if passed else 1
+
+
+def _run_validate_tmt(args) -> int:
+    from mjvault import io, validate
+
+    report = validate.validate_tmt()
+    if args.json:
+        sys.stdout.write(io.dumps_json(report))
+    else:
+        print(validate.format_tmt(report))
+    return 0 if report["passed"] else 1
 
 
 def _add_output_switches(parser):

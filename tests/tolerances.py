@@ -59,3 +59,22 @@ CHAIN_TAKEOFF_ATOL = 1e-6
 CHAIN_LEDGER_RTOL = 2e-6
 # Default RK4 step vs half of it over 0.3 s (16 links, 0.2 kg): hands measured 3.4e-7 m apart.
 CHAIN_STEP_CONVERGENCE_M = 1e-5
+
+# Constraints (mjvault.optimize.constraints) on hand-built trajectories.
+# Each g is one division and one subtraction of O(1) numbers: round-off ~1e-16 on a
+# g of order 0.1 is ~1e-15 relative.
+CONSTRAINT_RTOL = 1e-12
+
+# Optimiser adapters (mjvault.optimize.adapters) on quadratics with a linear constraint.
+# CMA-ES on an exact (ℓ1) penalty stops on pycma's tolfun = 1e-9 or its budget; measured
+# f − f* ≤ 2e-10 and |x − x*| ≤ 4e-6 (2-D, 800 evaluations; 5-D, 1830).
+CMAES_PENALISED_ATOL = 1e-8
+CMAES_PENALISED_X_ATOL = 1e-4
+# SLSQP polish (issue #4: "reaches the optimum to 1e-6"). The forward-difference bias
+# h·f''/2 is the same in every coordinate of these problems and cancels at the optimum.
+SLSQP_OPTIMUM_ATOL = 1e-6
+
+# Whole optimisation (mjvault.optimize.search).
+# Issue #4: `mjvault simulate` of torques.json reproduces result.json's height to 1e-6 m
+# (the coefficients round-trip through JSON exactly, so the two runs are the same).
+REPRODUCED_HEIGHT_ATOL_M = 1e-6
