@@ -367,12 +367,15 @@ def _run_optimize(args) -> int:
     except config.ConfigError as exc:
         raise UsageError(str(exc).replace("optimizer.seed", "--seed")
                          .replace("optimizer.workers", "--workers")) from None
+    from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
+
+    if args.resume and not os.path.isfile(os.path.join(args.out, CHECKPOINT_FILE)):
+        raise UsageError(f"--resume: {os.path.join(args.out, CHECKPOINT_FILE)}: no checkpoint to resume")
     try:
         out_dir = io.prepare_out_dir(args.out)
     except io.OutputError as exc:
         raise UsageError(f"--out: {exc}") from None
 
-    from mjvault.optimize.search import CheckpointError, optimize
     from mjvault.simulate import simulate
 
     def progress(line):

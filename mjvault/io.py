@@ -26,6 +26,8 @@ import secrets
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from mjvault.result import TRAJECTORY_COLUMNS, VaultResult
 from mjvault.scenario import Scenario
 from mjvault.torques import Poly6Torques
@@ -217,9 +219,16 @@ def history_csv(rows) -> str:
     keys = list(rows[0])
     lines = [",".join(keys)]
     for row in rows:
-        lines.append(",".join(str(row[k]) if isinstance(row[k], str) else repr(float(row[k]))
-                              for k in keys))
+        lines.append(",".join(_cell(row[k]) for k in keys))
     return "\n".join(lines) + "\n"
+
+
+def _cell(value) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return str(int(value))
+    return repr(float(value))
 
 
 def write_optimization(out_dir, *, job, result, vault: VaultResult):

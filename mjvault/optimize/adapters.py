@@ -36,6 +36,7 @@ class CMAES:
     """Seeded CMA-ES (pycma) with a fixed evaluation budget; ask/tell only."""
 
     def __init__(self, x0, sigma0: float, *, seed: int, popsize: int, max_evaluations: int):
+        self.max_evaluations = max_evaluations
         self.es = cma.CMAEvolutionStrategy(
             np.asarray(x0, dtype=float), sigma0,
             {"seed": seed, "popsize": popsize, "maxfevals": max_evaluations,
@@ -43,10 +44,13 @@ class CMAES:
         )
 
     def stop(self) -> bool:
-        return bool(self.es.stop())
+        # pycma's own maxfevals test lets a run go one population past the budget.
+        over = self.es.countevals + self.es.popsize > self.max_evaluations
+        return over or bool(self.es.stop())
 
     def extend(self, max_evaluations: int) -> None:
         """Raise the evaluation budget (continuing a run that stopped on it)."""
+        self.max_evaluations = max_evaluations
         self.es.opts["maxfevals"] = max_evaluations
         if self.es.countiter > 0:  # pycma re-checks within an iteration only when told to
             self.es.stop(check_in_same_iteration=True)
@@ -95,7 +99,7 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
         for p in points:
             if p.tobytes() not in cache and all(p.tobytes() != q.tobytes() for q in todo):
                 todo.append(p)
-        for p, (f, g) in zip(todo, batch(todo)):
+        for p, (f, g) in zip(todo, batch(todo) if todo else ()):
             cache[p.tobytes()] = (float(f), np.asarray(g, dtype=float))
         return [cache[p.tobytes()] for p in points]
 

@@ -65,8 +65,9 @@ def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: floa
     target = release_chord_fraction * pole_length_m
     g["pole_released"] = 0.0 if released else float(
         max((target - chord[-1]) / ((1.0 - release_chord_fraction) * pole_length_m), 1.0))
-    g["bar_window_near"] = (bounds.bar_x_min_m - apex_x_m) / bounds.bar_x_max_m
-    g["bar_window_far"] = (apex_x_m - bounds.bar_x_max_m) / bounds.bar_x_max_m
+    window = bounds.bar_x_max_m - bounds.bar_x_min_m
+    g["bar_window_near"] = (bounds.bar_x_min_m - apex_x_m) / window
+    g["bar_window_far"] = (apex_x_m - bounds.bar_x_max_m) / window
     th, ps = np.asarray(tr["shoulder_angle_rad"]), np.asarray(tr["hip_angle_rad"])
     g["shoulder_max"] = float((np.max(th) - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))
     g["shoulder_min"] = float((bounds.shoulder_min_rad - np.min(th)) / _scale(bounds.shoulder_min_rad))

@@ -36,7 +36,8 @@ from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.feedback import Tracker, fit_poly6
 from mjvault.optimize.job import Job
 from mjvault.optimize.problem import Evaluation, evaluate
-from mjvault.simulate import simulate
+from mjvault import poletable
+from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
@@ -121,6 +122,9 @@ class _Evaluator:
         self.count = 0
         workers = job.settings.workers
         self.pool = None
+        # Build what every vault needs before forking, so workers inherit it.
+        poletable.table()
+        setup(job.scenario)
         if workers > 1:
             ctx = multiprocessing.get_context("fork")
             self.pool = ctx.Pool(workers, initializer=_init_worker, initargs=(job,))

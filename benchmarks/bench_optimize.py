@@ -1,0 +1,258 @@
+"""Reliability and cost of the optimisation over seeds and initial guesses (DESIGN §7).
+
+1. Seeds: the benchmark job (optimize/benchmark.toml as it is) for seeds 1..N. Reports
+   the fraction of feasible optima, height mean/min/max, the spread (max − min)/mean,
+   evaluations, wall and CPU time per run, and the evaluations and wall time until the
+   best feasible height first came within 1 % of the final one (from the history rows).
+2. Initial guesses (the thesis' robustness test, its Fig. 24): the final torques of
+   seed 1 in the node basis (mjvault.optimize.basis.NodeBasis), each of the 21
+   coordinates scaled by a seeded random factor in [0.6, 1.4], and the open-loop
+   phases (CMA-ES, then SLSQP) run from there with the job's seed
+   (`optimize(job, initial_torques=guess)`).
+
+CPU time counts this process and its worker processes as the kernel accounts them (on
+a contended virtual machine that can read well below the idle figure). The machine's
+load average is printed: wall times on a shared machine are only comparable at a
+load ≲ workers. For
+the guesses, "start m" and "start g" are the height and the largest normalised
+constraint violation of the scaled guess itself.
+
+    python benchmarks/bench_optimize.py [--seeds 10] [--guesses 10] [--workers 2] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import math
+import os
+import pathlib
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from mjvault.optimize.basis import NodeBasis  # noqa: E402
+from mjvault.optimize.job import Job, load_job  # noqa: E402
+from mjvault.optimize.problem import evaluate  # noqa: E402
+from mjvault.optimize.search import optimize  # noqa: E402
+from mjvault.torques import Poly6Torques  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+GUESS_FACTORS = (0.6, 1.4)  # thesis Fig. 24
+NEAR_FINAL = 0.01  # "within 1 % of the final height"
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    label: str
+    seed: int
+    feasible: bool
+    height_m: float
+    release_time_s: float
+    apex_x_m: float
+    evaluations: int
+    wall_s: float
+    cpu_s: float
+    evaluations_to_1pct: int | None
+    wall_to_1pct_s: float | None
+    start_height_m: float | None = None  # the initial guess's own vault (guesses only)
+    start_max_violation: float | None = None
+
+
+def _cpu_s() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # reaped pool workers
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _near_final(result) -> tuple[int | None, float | None]:
+    """First history row whose best feasible height is within 1 % of the final one."""
+    if not result.feasible:
+        return None, None
+    target = (1.0 - NEAR_FINAL) * result.height_m
+    for row in result.history:
+        h = row["best_height_m"]
+        if math.isfinite(h) and h >= target:
+            return int(row["evaluations"]), float(row["wall_s"])
+    return None, None
+
+
+def _run(label, job: Job, initial_torques=None, start=None) -> tuple[Run, object]:
+    cpu0, t0 = _cpu_s(), time.perf_counter()
+    res = optimize(job, initial_torques=initial_torques)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
+    evals_1, wall_1 = _near_final(res)
+    run = Run(label, job.settings.seed, res.feasible, res.height_m, res.release_time_s,
+              res.apex_x_m, res.evaluations, wall, cpu, evals_1, wall_1,
+              None if start is None else start.height_m,
+              None if start is None else start.max_violation)
+    return run, res
+
+
+def scaled_guess(job: Job, torques: Poly6Torques, rng: np.random.Generator) -> Poly6Torques:
+    """`torques` with each node-basis coordinate scaled by a factor drawn in [0.6, 1.4]."""
+    b = job.bounds
+    basis = NodeBasis(job.settings.basis_duration_s,
+                      (b.hand_torque_Nm, b.shoulder_torque_Nm, b.hip_torque_Nm))
+    x = basis.from_torques(torques)
+    return basis.to_torques(x * rng.uniform(*GUESS_FACTORS, size=x.shape))
+
+
+def run_from_guess(label, job: Job, guess: Poly6Torques) -> Run:
+    """The open-loop phases of `job` started from `guess`."""
+    run, _ = _run(label, job, initial_torques=guess,
+                  start=evaluate(job.scenario, guess, job.bounds))
+    return run
+
+
+def _source_state() -> dict:
+    """The commit measured and whether the optimiser sources differ from it."""
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                                  check=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return None
+    digest = hashlib.sha256()
+    for path in sorted((ROOT / "mjvault" / "optimize").glob("*.py")):
+        digest.update(path.read_bytes())
+    return {"commit": git("rev-parse", "HEAD"),
+            "modified": git("diff", "--name-only", "HEAD", "--", "mjvault", "optimize"),
+            "optimizer_sources_sha256": digest.hexdigest()[:16]}
+
+
+def _progress(run: Run):
+    print(f"{run.label}: {run.height_m:.4f} m, feasible {run.feasible}, {run.evaluations} "
+          f"evaluations, {run.wall_s:.1f} s", file=sys.stderr, flush=True)
+
+
+def summary(runs: list[Run]) -> dict:
+    ok = [r for r in runs if r.feasible]
+    heights = [r.height_m for r in ok]
+    out = {
+        "runs": len(runs),
+        "feasible": len(ok),
+        "feasible_fraction": len(ok) / len(runs) if runs else math.nan,
+        "evaluations_mean": statistics.fmean(r.evaluations for r in runs),
+        "wall_s_mean": statistics.fmean(r.wall_s for r in runs),
+        "wall_s_max": max(r.wall_s for r in runs),
+        "cpu_s_mean": statistics.fmean(r.cpu_s for r in runs),
+    }
+    if heights:
+        mean = statistics.fmean(heights)
+        out.update({
+            "height_m_mean": mean,
+            "height_m_min": min(heights),
+            "height_m_max": max(heights),
+            "height_m_stdev": statistics.stdev(heights) if len(heights) > 1 else 0.0,
+            "spread": (max(heights) - min(heights)) / mean,
+        })
+        near = [r for r in ok if r.evaluations_to_1pct is not None]
+        out["evaluations_to_1pct_mean"] = (
+            statistics.fmean(r.evaluations_to_1pct for r in near) if near else math.nan)
+        out["wall_to_1pct_s_mean"] = (
+            statistics.fmean(r.wall_to_1pct_s for r in near) if near else math.nan)
+    return out
+
+
+def _fmt(v, spec):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "—".rjust(int(spec.rstrip("dfs").split(".")[0]))
+    return format(v, spec)
+
+
+def print_table(title, runs):
+    print(title)
+    print(f"{'run':>10s} {'feas':>5s} {'height m':>9s} {'release s':>9s} {'apex x m':>8s} "
+          f"{'evals':>6s} {'wall s':>7s} {'cpu s':>7s} {'evals→1%':>8s} {'wall→1%':>8s} "
+          f"{'start m':>8s} {'start g':>7s}")
+    for r in runs:
+        print(f"{r.label:>10s} {'yes' if r.feasible else 'NO':>5s} {r.height_m:9.4f} "
+              f"{r.release_time_s:9.4f} {r.apex_x_m:8.4f} {r.evaluations:6d} {r.wall_s:7.1f} "
+              f"{r.cpu_s:7.1f} {_fmt(r.evaluations_to_1pct, '8d')} "
+              f"{_fmt(r.wall_to_1pct_s, '8.1f')} {_fmt(r.start_height_m, '8.3f')} "
+              f"{_fmt(r.start_max_violation, '7.3f')}")
+
+
+def summary_line(name, s):
+    if "height_m_mean" not in s:
+        return f"{name}: feasible {s['feasible']}/{s['runs']}"
+    return (f"{name}: feasible {s['feasible']}/{s['runs']}, height {s['height_m_mean']:.4f} m "
+            f"(min {s['height_m_min']:.4f}, max {s['height_m_max']:.4f}), spread "
+            f"{100 * s['spread']:.2f} %, {s['evaluations_mean']:.0f} evaluations and "
+            f"{s['wall_s_mean']:.1f} s wall ({s['cpu_s_mean']:.1f} s CPU) per run, within 1 % "
+            f"after {s['evaluations_to_1pct_mean']:.0f} evaluations / "
+            f"{s['wall_to_1pct_s_mean']:.1f} s")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--job", default=str(ROOT / "optimize" / "benchmark.toml"))
+    parser.add_argument("--seeds", type=int, default=10, help="seeds 1..N (default 10)")
+    parser.add_argument("--guesses", type=int, default=10,
+                        help="scaled initial guesses (default 10; 0 skips the test)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--json", metavar="FILE", help="also write every figure to FILE as JSON")
+    args = parser.parse_args()
+    job = load_job(args.job).replace_settings(workers=args.workers)
+    load_start = os.getloadavg()
+    source = _source_state()  # the code this process has loaded
+
+    seed_runs, seed1 = [], None
+    for seed in range(1, args.seeds + 1):
+        run, res = _run(f"seed {seed}", job.replace_settings(seed=seed))
+        seed_runs.append(run)
+        if seed == 1:
+            seed1 = res
+        _progress(run)
+    guess_runs = []
+    if args.guesses and seed1 is not None:
+        base = job.replace_settings(seed=1)
+        for k in range(1, args.guesses + 1):
+            guess = scaled_guess(base, seed1.torques, np.random.default_rng(k))
+            guess_runs.append(run_from_guess(f"guess {k}", base, guess))
+            _progress(guess_runs[-1])
+    load_end = os.getloadavg()
+
+    report = {
+        "job": str(args.job),
+        "job_digest": job.digest(),
+        "source": source,
+        "workers": args.workers,
+        "load_average_start": load_start,
+        "load_average_end": load_end,
+        "seeds": [dataclasses.asdict(r) for r in seed_runs],
+        "seeds_summary": summary(seed_runs),
+        "guesses": [dataclasses.asdict(r) for r in guess_runs],
+        "guesses_summary": summary(guess_runs) if guess_runs else None,
+    }
+    if args.json:
+        from mjvault.io import dumps_json
+
+        pathlib.Path(args.json).write_text(dumps_json(report), encoding="utf-8")
+    print()
+    print_table(f"seeds 1..{args.seeds} of {args.job}, {args.workers} workers", seed_runs)
+    if guess_runs:
+        print()
+        print_table(f"seed-1 optimum × U({GUESS_FACTORS[0]}, {GUESS_FACTORS[1]}) per node "
+                    f"coordinate, open-loop phases from there", guess_runs)
+    print()
+    src = report["source"]
+    print(f"commit {src['commit']}"
+          f"{' (optimiser sources modified, ' + src['optimizer_sources_sha256'] + ')' if src['modified'] else ''}; "
+          f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end "
+          f"({os.cpu_count()} CPUs)")
+    print(summary_line("seeds", report["seeds_summary"]))
+    if guess_runs:
+        print(summary_line("initial guesses", report["guesses_summary"]))
+
+
+if __name__ == "__main__":
+    main()

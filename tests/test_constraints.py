@@ -1,0 +1,317 @@
+"""The vault constraints (DESIGN §6) on hand-built trajectories, and on a real result.
+
+A small synthetic trajectory satisfies every constraint with margin; each test edits
+one column so that exactly one named g goes positive, by an amount fixed by the bound
+it is normalised with.
+"""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import mjvault
+from mjvault.optimize import constraints
+from mjvault.optimize.constraints import (
+    FEASIBILITY_TOL,
+    Bounds,
+    evaluate,
+    feasible,
+    hand_torque_bound,
+    max_violation,
+)
+from mjvault.result import TRAJECTORY_COLUMNS
+from tolerances import CONSTRAINT_RTOL
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])
+
+L = 4.57  # pole length, m
+N = 101  # samples over 1 s
+I_BEND = 50  # maximum bend (minimum chord) at t = 0.5 s
+APEX_X = 0.4  # m, mid bar window
+DEFAULT_BOUNDS = Bounds()
+ALWAYS = ("chord_below_length", "pole_bow_side", "above_ground", "pole_released",
+          "bar_window_near", "bar_window_far", "shoulder_max", "shoulder_min", "hip_max",
+          "hip_min", "hand_torque", "shoulder_torque", "hip_torque", "shoulder_power",
+          "hip_power", "pole_pushes")
+
+
+def feasible_trajectory() -> dict[str, np.ndarray]:
+    """1 s of a plausible vault: chord 0.95 L → 0.76 L at t = 0.5 s → 0.97 L at release."""
+    t = np.linspace(0.0, 1.0, N)
+    bend = np.sin(np.pi * t)  # 0 at the ends, 1 at maximum bend
+    chord = np.where(t <= 0.5, 0.95 - 0.19 * bend, 0.97 - 0.21 * bend) * L
+    tr = {c: np.zeros(N) for c in TRAJECTORY_COLUMNS}
+    tr.update({
+        "t_s": t,
+        "chord_m": chord,
+        "pole_force_N": 500.0 + 2500.0 * bend,  # max 3000 N
+        "base_tangent_rad": 0.05 + 0.4 * bend,
+        "tip_tangent_rad": 0.05 + 0.5 * bend,
+        # Half of each torque bound; the hand's follows its narrowing bound.
+        "torque_hand_Nm": 0.5 * hand_torque_bound(t, 0.5, 1.0, Bounds()),
+        "torque_shoulder_Nm": 250.0 * np.cos(3.0 * t),
+        "torque_hip_Nm": -150.0 * np.cos(2.0 * t),
+        "power_hand_W": 4000.0 * bend,  # unbounded by default
+        "power_shoulder_W": 1000.0 * np.sin(5.0 * t),
+        "power_hip_W": -1250.0 * np.sin(4.0 * t),
+        "shoulder_angle_rad": -0.25 + 2.0 * t,  # within [−0.5, 3.1]
+        "hip_angle_rad": -0.25 + 1.5 * bend,  # within [−0.5, 2.6]
+        "hand_z_m": 2.1 + 2.0 * t,
+        "shoulder_z_m": 1.5 + 3.0 * t,
+        "hip_z_m": 0.9 + 3.5 * t,
+        "feet_z_m": 0.25 + 3.0 * t,
+    })
+    return tr
+
+
+def g_of(tr, *, released=True, apex_x_m=APEX_X, bounds=DEFAULT_BOUNDS):
+    return evaluate(tr, pole_length_m=L, released=released, apex_x_m=apex_x_m, bounds=bounds)
+
+
+def assert_only(g, name, value):
+    """g[name] == value > 0 and every other constraint satisfied."""
+    assert value > 0.0
+    assert g[name] == pytest.approx(value, rel=CONSTRAINT_RTOL)
+    others = {k: v for k, v in g.items() if k != name}
+    assert max(others.values()) <= 0.0, others
+    assert not feasible(g)
+    assert max_violation(g) == g[name]
+
+
+def edited(column, index, value, tr=None):
+    tr = feasible_trajectory() if tr is None else tr
+    tr[column] = tr[column].copy()
+    tr[column][index] = value
+    return tr
+
+
+def test_the_synthetic_vault_is_feasible_with_margin():
+    g = g_of(feasible_trajectory())
+    assert tuple(g) == ALWAYS  # hand power is unbounded by default
+    assert g["pole_released"] == 0.0  # a released vault meets it exactly
+    assert max(v for k, v in g.items() if k != "pole_released") < -0.02
+    assert feasible(g) and max_violation(g) == 0.0
+
+
+# --- torques ---------------------------------------------------------------------------
+
+def test_hand_torque_bound_is_constant_until_maximum_bend_then_linear_to_release():
+    b = Bounds()
+    t = np.array([0.0, 0.2, 0.5, 0.6, 0.75, 0.9, 1.0, 1.2])
+    np.testing.assert_allclose(hand_torque_bound(t, 0.5, 1.0, b),
+                               [600, 600, 600, 500, 350, 200, 100, 100], rtol=1e-14)
+    # Release at maximum bend: the release value at once (no division by zero).
+    np.testing.assert_array_equal(hand_torque_bound([0.4, 0.5, 0.6], 0.5, 0.5, b),
+                                  [600, 600, 100])
+
+
+@pytest.mark.parametrize("index, sign", [(20, 1.0), (20, -1.0), (I_BEND, 1.0)])
+def test_hand_torque_before_maximum_bend_is_bounded_by_600(index, sign):
+    g = g_of(edited("torque_hand_Nm", index, sign * 660.0))
+    assert_only(g, "hand_torque", 0.1)
+
+
+@pytest.mark.parametrize("index, bound", [(75, 350.0), (90, 200.0), (N - 1, 100.0)])
+def test_hand_torque_bound_narrows_after_maximum_bend(index, bound):
+    g = g_of(edited("torque_hand_Nm", index, -1.1 * bound))
+    assert_only(g, "hand_torque", 0.1)
+    # The same torque before maximum bend is allowed.
+    assert g_of(edited("torque_hand_Nm", 20, -1.1 * bound))["hand_torque"] < 0.0
+
+
+def test_hand_torque_narrowing_starts_at_the_minimum_chord():
+    # Move the maximum bend to t = 0.8 s: 385 N m at t = 0.75 s becomes allowed.
+    tr = edited("torque_hand_Nm", 75, 385.0)
+    assert g_of(tr)["hand_torque"] == pytest.approx(0.1, rel=CONSTRAINT_RTOL)
+    tr["chord_m"] = tr["chord_m"].copy()
+    tr["chord_m"][80] = 0.7 * L
+    assert g_of(tr)["hand_torque"] < 0.0
+
+
+@pytest.mark.parametrize("column, name, bound", [
+    ("torque_shoulder_Nm", "shoulder_torque", 500.0),
+    ("torque_hip_Nm", "hip_torque", 300.0),
+])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_joint_torque_bounds(column, name, bound, sign):
+    assert_only(g_of(edited(column, 33, sign * 1.2 * bound)), name, 0.2)
+
+
+# --- powers ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("column, name, bound", [
+    ("power_shoulder_W", "shoulder_power", 2000.0),
+    ("power_hip_W", "hip_power", 2500.0),
+])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_power_bounds(column, name, bound, sign):
+    assert_only(g_of(edited(column, 60, sign * 1.1 * bound)), name, 0.1)
+
+
+@pytest.mark.parametrize("field, column, name", [
+    ("shoulder_power_W", "power_shoulder_W", "shoulder_power"),
+    ("hip_power_W", "power_hip_W", "hip_power"),
+])
+def test_disabled_power_bound_is_not_a_constraint(field, column, name):
+    bounds = Bounds(**{field: None})
+    tr = edited(column, 60, 1e5)
+    g = g_of(tr, bounds=bounds)
+    assert name not in g
+    assert set(g) == set(ALWAYS) - {name}
+    assert feasible(g)
+
+
+def test_optional_hand_power_bound():
+    tr = edited("power_hand_W", 40, -5500.0)
+    assert "hand_power" not in g_of(tr)
+    assert_only(g_of(tr, bounds=Bounds(hand_power_W=5000.0)), "hand_power", 0.1)
+
+
+# --- joint ranges ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("column, name, angle, value", [
+    ("shoulder_angle_rad", "shoulder_max", 3.1 * 1.1, 0.1),  # normalised by 3.1 rad
+    ("shoulder_angle_rad", "shoulder_min", -0.55, 0.1),  # normalised by 0.5 rad
+    ("hip_angle_rad", "hip_max", 2.6 * 1.2, 0.2),
+    ("hip_angle_rad", "hip_min", -0.6, 0.2),
+])
+def test_joint_ranges_in_both_directions(column, name, angle, value):
+    assert_only(g_of(edited(column, 70, angle)), name, value)
+
+
+def test_joint_limit_at_zero_is_normalised_by_one_radian():
+    g = g_of(edited("hip_angle_rad", 70, -0.3), bounds=Bounds(hip_min_rad=0.0))
+    assert_only(g, "hip_min", 0.3)
+
+
+# --- ground, bar, pole ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("column", ["hand_z_m", "shoulder_z_m", "hip_z_m", "feet_z_m"])
+def test_no_segment_end_below_ground(column):
+    assert_only(g_of(edited(column, 10, -0.05)), "above_ground", 0.05)  # per metre
+
+
+@pytest.mark.parametrize("apex_x, name", [(-0.08, "bar_window_near"), (0.88, "bar_window_far")])
+def test_bar_window(apex_x, name):
+    assert_only(g_of(feasible_trajectory(), apex_x_m=apex_x), name, 0.1)  # per 0.8 m
+
+
+def test_chord_below_pole_length():
+    assert_only(g_of(edited("chord_m", 3, 1.02 * L)), "chord_below_length", 0.02)
+
+
+@pytest.mark.parametrize("column", ["base_tangent_rad", "tip_tangent_rad"])
+def test_pole_bows_on_one_side_only(column):
+    assert_only(g_of(edited(column, 95, -0.01)), "pole_bow_side", 0.1)  # per 0.1 rad
+
+
+def test_pole_pushes():
+    # Normalised by the largest force of the vault (3000 N).
+    assert_only(g_of(edited("pole_force_N", 30, -300.0)), "pole_pushes", 0.1)
+
+
+@pytest.mark.parametrize("final_chord, value", [(0.91, 2.0), (0.969, 1.0)])
+def test_not_released(final_chord, value):
+    # Distance still to go to 0.97 L in units of 0.03 L, and at least 1.
+    tr = edited("chord_m", N - 1, final_chord * L)
+    assert_only(g_of(tr, released=False), "pole_released", value)
+    assert g_of(tr, released=True)["pole_released"] == 0.0
+
+
+def test_non_finite_values_are_large_violations():
+    g = g_of(edited("torque_hip_Nm", 5, np.nan))
+    assert g["hip_torque"] == 1e6
+    assert not feasible(g)
+
+
+# --- aggregation ----------------------------------------------------------------------------
+
+def test_feasible_and_max_violation():
+    assert max_violation({"a": -1.0, "b": -0.5}) == 0.0
+    assert feasible({"a": -1.0, "b": FEASIBILITY_TOL})
+    assert max_violation({"a": -1.0, "b": 5e-4}) == 5e-4 and feasible({"b": 5e-4})
+    assert not feasible({"a": 2e-3, "b": -3.0})
+    assert max_violation({"a": 2e-3, "b": 0.5}) == 0.5
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_hand_torque_constraint_matches_a_sample_by_sample_loop(seed):
+    rng = np.random.default_rng(seed)
+    tr = feasible_trajectory()
+    tr["chord_m"] = L * rng.uniform(0.7, 0.97, N)
+    tr["torque_hand_Nm"] = rng.normal(0.0, 400.0, N)
+    t = tr["t_s"]
+    i_bend = int(np.argmin(tr["chord_m"]))
+    ratios = []
+    for k in range(N):
+        if t[k] <= t[i_bend]:
+            bound = 600.0
+        else:
+            bound = 600.0 - 500.0 * (t[k] - t[i_bend]) / (t[-1] - t[i_bend])
+        ratios.append(abs(tr["torque_hand_Nm"][k]) / bound)
+    assert g_of(tr)["hand_torque"] == pytest.approx(max(ratios) - 1.0, rel=CONSTRAINT_RTOL,
+                                                    abs=1e-15)
+
+
+# --- a real optimised result, re-checked from trajectory.csv alone ----------------------------
+
+TINY_JOB = """\
+[scenario]
+base = "benchmark"
+
+[optimizer]
+seed = 3
+workers = 1
+popsize = 8
+starts = 1
+seed_evaluations = 48
+screen_evaluations = 24
+evaluations = 48
+slsqp_iterations = 1
+"""
+
+
+def read_trajectory_csv(path) -> dict[str, np.ndarray]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    return {name: np.array([float(r[i]) for r in body]) for i, name in enumerate(header)}
+
+
+def test_result_constraints_recomputed_from_the_written_trajectory(tmp_path):
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY_JOB, encoding="utf-8")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [PACKAGE_PARENT, env.get("PYTHONPATH")]))
+    proc = subprocess.run(
+        [sys.executable, "-m", "mjvault", "optimize", str(job), "--out", str(tmp_path / "run"),
+         "--quiet"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    result = json.loads((tmp_path / "run" / "result.json").read_text(encoding="utf-8"))
+    tr = read_trajectory_csv(tmp_path / "run" / "trajectory.csv")
+    assert tuple(tr) == TRAJECTORY_COLUMNS
+    bounds = Bounds(**result["job"]["bounds"])
+    g = constraints.evaluate(
+        tr,
+        pole_length_m=result["scenario"]["pole_length_m"],
+        released=result["complete"],
+        apex_x_m=result["apex_x_m"],
+        release_chord_fraction=result["scenario"]["release_chord_fraction"],
+        bounds=bounds,
+    )
+    assert g == result["constraints"]
+    assert max_violation(g) == result["max_violation"]
+    assert feasible(g) == result["feasible"]

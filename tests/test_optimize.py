@@ -1,0 +1,354 @@
+"""The whole optimisation (mjvault.optimize.search) and `mjvault optimize`, run for real.
+
+Small budgets keep this file fast; they are far from converged, which does not matter:
+what is tested is that a run completes, that its result does not depend on the number
+of worker processes or on being killed and resumed, and that what it writes reproduces.
+"""
+
+import contextlib
+import csv
+import dataclasses
+import io as text_io
+import json
+import math
+import os
+import pickle
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import mjvault
+from mjvault.optimize.job import load_job
+from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
+from mjvault.torques import Poly6Torques
+from tolerances import REPRODUCED_HEIGHT_ATOL_M
+
+REPO = Path(__file__).resolve().parents[1]
+BENCHMARK_TOML = REPO / "optimize" / "benchmark.toml"
+PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])
+
+# The benchmark with a bar window and power bounds wide enough that a few hundred
+# evaluations find feasible vaults, so that the SLSQP phase runs too.
+EASY_JOB = """\
+[scenario]
+base = "benchmark"
+
+[optimizer]
+seed = 1
+workers = 2
+popsize = 8
+starts = 2
+seed_evaluations = 96
+screen_evaluations = 48
+evaluations = 240
+slsqp_iterations = 1
+
+[bounds]
+bar_x_min_m = -2.0
+bar_x_max_m = 2.0
+shoulder_power_W = false
+hip_power_W = false
+"""
+
+RESULT_FIELDS = ("torques", "height_m", "feasible", "max_violation", "constraints",
+                 "evaluations", "wall_s", "seed", "stop_reason", "release_time_s", "apex_x_m",
+                 "history")
+HISTORY_KEYS = ("phase", "start", "generation", "evaluations", "best_height_m",
+                "generation_best_height_m", "max_violation", "best_penalised_m", "sigma",
+                "wall_s")
+
+
+def cli(*args, cwd, timeout=120):
+    return subprocess.run([sys.executable, "-m", "mjvault", *map(str, args)], cwd=cwd,
+                          env=subprocess_env(), stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=timeout, check=False)
+
+
+def subprocess_env():
+    env = {k: v for k, v in os.environ.items() if k != "MJVAULT_DEBUG"}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [PACKAGE_PARENT, env.get("PYTHONPATH")]))
+    return env
+
+
+def same_ignoring_wall_time(a: dict, b: dict):
+    drop = {"wall_s"}
+    assert {k: v for k, v in a.items() if k not in drop} == \
+        {k: v for k, v in b.items() if k not in drop}
+
+
+def history_without_wall_time(run_dir: Path) -> list[dict]:
+    text = (run_dir / "history.csv").read_text(encoding="utf-8")
+    rows = list(csv.DictReader(text_io.StringIO(text)))
+    for row in rows:
+        row.pop("wall_s")
+    return rows
+
+
+def comparable(result):
+    """An OptimizeResult without its wall times (NaN made comparable)."""
+    def clean(v):
+        return "nan" if isinstance(v, float) and math.isnan(v) else v
+    history = [{k: clean(v) for k, v in row.items() if k != "wall_s"} for row in result.history]
+    return (result.torques, result.height_m, result.feasible, result.max_violation,
+            result.constraints, result.evaluations, result.seed, result.stop_reason,
+            result.release_time_s, result.apex_x_m, history)
+
+
+@pytest.fixture(scope="module")
+def easy_job_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("job") / "easy.toml"
+    path.write_text(EASY_JOB, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference_run(easy_job_file, tmp_path_factory):
+    """An uninterrupted `mjvault optimize` of EASY_JOB."""
+    out = tmp_path_factory.mktemp("reference") / "run"
+    proc = cli("optimize", easy_job_file, "--out", out, "--quiet", cwd=out.parent)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    return out
+
+
+# --- in-process runs ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("easy", [False, True], ids=["benchmark_bounds", "easy_bounds"])
+def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy_job_file):
+    if easy:
+        job = load_job(easy_job_file)
+    else:
+        job = load_job(BENCHMARK_TOML).replace_settings(
+            starts=1, seed_evaluations=64, screen_evaluations=32, evaluations=64, popsize=8,
+            slsqp_iterations=1)
+    results = [optimize(job.replace_settings(workers=w)) for w in (1, 2)]
+    one, two = results
+    for res in results:
+        assert all(hasattr(res, f) for f in RESULT_FIELDS)
+        assert isinstance(res.torques, Poly6Torques)
+        assert res.seed == 1 and res.wall_s > 0.0
+        assert math.isfinite(res.height_m) and res.height_m > 2.0
+        assert res.stop_reason == "released"
+        assert res.feasible == (res.max_violation <= 1e-3)
+        assert tuple(res.history[0]) == HISTORY_KEYS
+        evals = [row["evaluations"] for row in res.history]
+        assert evals == sorted(evals) and evals[-1] == res.evaluations
+        assert {row["phase"] for row in res.history} >= {"seed", "screen", "cmaes"}
+    if easy:  # a feasible vault was found, so SLSQP polished it
+        assert one.feasible and one.history[-1]["phase"] == "slsqp"
+        assert one.height_m == one.history[-1]["best_height_m"]
+    assert comparable(one) == comparable(two)
+
+
+# --- SIGKILL and resume ---------------------------------------------------------------
+
+def _load_checkpoint(path):
+    with open(path, "rb") as fh:
+        return pickle.load(fh)["state"]
+
+
+def run_until_killed(job_file, out_dir, kill_when, *extra, delay_s=0.0, timeout_s=120):
+    """Start `mjvault optimize`, SIGKILL it `delay_s` after its checkpoint satisfies `kill_when`.
+
+    Returns the checkpointed state that triggered the kill.
+    """
+    ckpt = out_dir / CHECKPOINT_FILE
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mjvault", "optimize", str(job_file), "--out", str(out_dir),
+         "--quiet", *extra],
+        env=subprocess_env(), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, start_new_session=True)
+    seen, trigger = None, None
+    deadline = time.monotonic() + timeout_s
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            with contextlib.suppress(FileNotFoundError):
+                mtime = os.stat(ckpt).st_mtime_ns
+                if mtime != seen:
+                    seen = mtime
+                    state = _load_checkpoint(ckpt)
+                    if kill_when(state):
+                        time.sleep(delay_s)
+                        os.kill(proc.pid, signal.SIGKILL)
+                        trigger = state
+                        break
+            time.sleep(0.002)
+        proc.wait(timeout=30)
+    finally:
+        # Worker processes of the killed run, if any outlived it.
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        stderr = proc.stderr.read().decode()
+        proc.stderr.close()
+    assert trigger is not None, f"the run ended ({proc.returncode}) before the kill: {stderr}"
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out_dir / "result.json").exists()
+    return trigger
+
+
+def generations(state, phase, start=None) -> int:
+    """Checkpointed generations of `phase` (of one start when given)."""
+    return sum(row["phase"] == phase and (start is None or row["start"] == start)
+               for row in state.history)
+
+
+def assert_same_run(a: Path, b: Path):
+    ra = json.loads((a / "result.json").read_text(encoding="utf-8"))
+    rb = json.loads((b / "result.json").read_text(encoding="utf-8"))
+    for key in ("height_m", "torques", "evaluations", "constraints", "feasible",
+                "release_time_s", "apex_x_m", "energy"):
+        assert ra[key] == rb[key], key
+    same_ignoring_wall_time(ra, rb)
+    assert (a / "torques.json").read_bytes() == (b / "torques.json").read_bytes()
+    assert (a / "trajectory.csv").read_bytes() == (b / "trajectory.csv").read_bytes()
+    assert history_without_wall_time(a) == history_without_wall_time(b)
+
+
+def test_sigkill_and_resume_give_the_uninterrupted_result(easy_job_file, reference_run, tmp_path):
+    out = tmp_path / "killed"
+    # Killed in the feedback-seed phase of the first start; resumed with another number
+    # of workers (the checkpoint does not depend on it) and killed in the second start,
+    # after one screen has finished; resumed and killed in the continued CMA-ES phase.
+    first = run_until_killed(easy_job_file, out, lambda s: len(s.history) >= 3)
+    assert generations(first, "seed", 0) == len(first.history)
+    second = run_until_killed(easy_job_file, out, lambda s: generations(s, "seed", 1) >= 3,
+                              "--resume", "--workers", "1")
+    assert generations(second, "screen", 0) > 0 and generations(second, "cmaes") == 0
+    third = run_until_killed(easy_job_file, out, lambda s: generations(s, "cmaes") >= 3,
+                             "--resume")
+    assert generations(third, "slsqp") == 0
+    proc = cli("optimize", easy_job_file, "--out", out, "--quiet", "--resume", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert_same_run(out, reference_run)
+    reference = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
+    assert reference["feasible"]  # the run got through SLSQP
+    assert history_without_wall_time(reference_run)[-1]["phase"] == "slsqp"
+
+
+def test_resuming_a_finished_run_rewrites_the_same_result(easy_job_file, reference_run, tmp_path):
+    out = tmp_path / "again"
+    shutil.copytree(reference_run, out)
+    proc = cli("optimize", easy_job_file, "--out", out, "--quiet", "--resume", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert_same_run(out, reference_run)
+
+
+# --- checkpoints that cannot be resumed -------------------------------------------------
+
+def assert_one_line_error(proc, *fragments):
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("mjvault: --resume: ")
+    for fragment in fragments:
+        assert fragment in lines[0]
+    assert proc.stdout == ""
+
+
+def test_garbage_checkpoint_is_a_usage_error(easy_job_file, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / CHECKPOINT_FILE).write_bytes(b"\x00\x17 not a pickle \xff" * 40)
+    proc = cli("optimize", easy_job_file, "--out", out, "--quiet", "--resume", cwd=tmp_path)
+    assert_one_line_error(proc, str(out / CHECKPOINT_FILE), "corrupt checkpoint")
+    assert sorted(p.name for p in out.iterdir()) == [CHECKPOINT_FILE]  # nothing written
+
+
+def test_checkpoint_of_another_seed_is_a_usage_error(easy_job_file, reference_run, tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    shutil.copy(reference_run / CHECKPOINT_FILE, out / CHECKPOINT_FILE)
+    proc = cli("optimize", easy_job_file, "--out", out, "--quiet", "--resume", "--seed", "2",
+               cwd=tmp_path)
+    assert_one_line_error(proc, "different job or seed")
+    assert sorted(p.name for p in out.iterdir()) == [CHECKPOINT_FILE]
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"", "corrupt checkpoint"),
+    (pickle.dumps({"version": 99, "state": None}), "not an mjvault checkpoint of version"),
+    (pickle.dumps(["a list"]), "not an mjvault checkpoint of version"),
+], ids=["empty", "other_version", "other_object"])
+def test_unusable_checkpoint_raises_checkpoint_error(easy_job_file, tmp_path, content, message):
+    (tmp_path / CHECKPOINT_FILE).write_bytes(content)
+    with pytest.raises(CheckpointError, match=message):
+        optimize(load_job(easy_job_file), out_dir=tmp_path, resume=True)
+
+
+def test_truncated_checkpoint_is_corrupt(easy_job_file, reference_run, tmp_path):
+    blob = (reference_run / CHECKPOINT_FILE).read_bytes()
+    (tmp_path / CHECKPOINT_FILE).write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(CheckpointError, match="corrupt checkpoint"):
+        optimize(load_job(easy_job_file), out_dir=tmp_path, resume=True)
+
+
+def test_checkpoint_of_another_job_is_refused(easy_job_file, reference_run, tmp_path):
+    shutil.copy(reference_run / CHECKPOINT_FILE, tmp_path / CHECKPOINT_FILE)
+    job = load_job(easy_job_file)
+    with pytest.raises(CheckpointError, match="different job or seed"):
+        optimize(job.replace_settings(evaluations=104), out_dir=tmp_path, resume=True)
+    # The number of workers is not part of the job's identity.
+    assert job.replace_settings(workers=1).digest() == job.digest()
+
+
+def test_resume_without_checkpoint_is_a_usage_error(easy_job_file, tmp_path):
+    proc = cli("optimize", easy_job_file, "--out", tmp_path / "empty", "--quiet", "--resume",
+               cwd=tmp_path)
+    assert_one_line_error(proc, "no checkpoint to resume")
+
+
+# --- the optimum reproduces ---------------------------------------------------------
+
+def test_simulate_reproduces_the_optimum(easy_job_file, reference_run, tmp_path):
+    proc = cli("simulate", easy_job_file, "--torques", reference_run / "torques.json",
+               "--out", tmp_path / "sim", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    sim = json.loads((tmp_path / "sim" / "result.json").read_text(encoding="utf-8"))
+    opt = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
+    assert abs(sim["height_m"] - opt["height_m"]) <= REPRODUCED_HEIGHT_ATOL_M
+    assert sim["stop_reason"] == opt["stop_reason"] == "released"
+    assert sim["release_time_s"] == opt["release_time_s"]
+    assert sim["torques"] == opt["torques"]
+
+
+# --- job files ---------------------------------------------------------------------------
+
+def test_power_unbounded_job_is_the_benchmark_without_power_bounds():
+    bench = load_job(BENCHMARK_TOML)
+    unbounded = load_job(REPO / "optimize" / "power_unbounded.toml")
+    assert unbounded.scenario == bench.scenario
+    assert unbounded.settings == bench.settings
+    assert unbounded.bounds == dataclasses.replace(bench.bounds, shoulder_power_W=None,
+                                                   hip_power_W=None)
+
+
+# --- the benchmark job itself -----------------------------------------------------------------
+
+@pytest.mark.slow
+def test_benchmark_killed_in_cmaes_and_in_slsqp_resumes_to_the_same_result(tmp_path):
+    """The full benchmark budget: ~3 uninterrupted-run times (≈ 2 min on 2 cores)."""
+    ref = tmp_path / "reference"
+    proc = cli("optimize", BENCHMARK_TOML, "--out", ref, "--quiet", cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "killed"
+    run_until_killed(BENCHMARK_TOML, out, lambda s: generations(s, "cmaes") >= 50,
+                     timeout_s=600)
+    state = run_until_killed(BENCHMARK_TOML, out, lambda s: s.phase == "slsqp", "--resume",
+                             delay_s=1.0, timeout_s=600)
+    assert generations(state, "slsqp") == 0  # killed while polishing
+    proc = cli("optimize", BENCHMARK_TOML, "--out", out, "--quiet", "--resume", cwd=tmp_path,
+               timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert_same_run(out, ref)
+    assert json.loads((ref / "result.json").read_text(encoding="utf-8"))["feasible"]
