@@ -36,13 +36,13 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from mjvault.optimize.basis import NodeBasis  # noqa: E402
-from mjvault.optimize.job import Job, load_job  # noqa: E402
-from mjvault.optimize.problem import evaluate  # noqa: E402
-from mjvault.optimize.search import optimize  # noqa: E402
-from mjvault.torques import Poly6Torques  # noqa: E402
+from mjvault.optimize.basis import NodeBasis
+from mjvault.optimize.job import Job, load_job
+from mjvault.optimize.problem import evaluate
+from mjvault.optimize.search import optimize
+from mjvault.torques import Poly6Torques
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 GUESS_FACTORS = (0.6, 1.4)  # thesis Fig. 24

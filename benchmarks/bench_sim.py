@@ -18,12 +18,12 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
+import mujoco
 
-from mjvault import elastica, poletable  # noqa: E402
-from mjvault.scenario import BENCHMARK  # noqa: E402
-from mjvault.simulate import setup, simulate  # noqa: E402
-from mjvault.torques import Poly6Torques  # noqa: E402
+from mjvault import elastica, poletable
+from mjvault.scenario import BENCHMARK
+from mjvault.simulate import setup, simulate
+from mjvault.torques import Poly6Torques
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

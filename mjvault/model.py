@@ -11,12 +11,12 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import functools  # noqa: E402
-import pathlib  # noqa: E402
+import functools
+import pathlib
 
-import mujoco  # noqa: E402
+import mujoco
 
-from mjvault.anthropometry import Segments  # noqa: E402
+from mjvault.anthropometry import Segments
 
 # Names of the degrees of freedom, in qpos/qvel order.
 DOF_NAMES = ("arm_x", "arm_z", "arm_angle", "shoulder", "hip")

@@ -107,7 +107,7 @@ class Scenario:
             return self.initial_energy_J
         return self.specific_energy_J_per_kg * self.body_mass_kg * (1.0 - self.plant_loss)
 
-    def replace(self, **changes) -> "Scenario":
+    def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)
 
 

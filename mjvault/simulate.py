@@ -14,27 +14,27 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import dataclasses  # noqa: E402
-import functools  # noqa: E402
-import math  # noqa: E402
-from typing import Protocol, Union  # noqa: E402
+import dataclasses
+import functools
+import math
+from typing import Protocol, Union
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
-from mjvault import elastica, kinematics, poletable  # noqa: E402
-from mjvault.anthropometry import Segments, segments  # noqa: E402
-from mjvault.initial import InitialState, initial_state  # noqa: E402
-from mjvault.model import build_model  # noqa: E402
-from mjvault.result import (  # noqa: E402
+from mjvault import elastica, kinematics, poletable
+from mjvault.anthropometry import Segments, segments
+from mjvault.initial import InitialState, initial_state
+from mjvault.model import build_model
+from mjvault.result import (
     STOP_RELEASED,
     STOP_TIME_LIMIT,
     STOP_UNSTABLE,
     EnergyLedger,
     VaultResult,
 )
-from mjvault.scenario import Scenario  # noqa: E402
-from mjvault.torques import Poly6Torques  # noqa: E402
+from mjvault.scenario import Scenario
+from mjvault.torques import Poly6Torques
 
 G = kinematics.GRAVITY_MPS2
 # Relative tolerance on the sub-step that reaches the release chord.

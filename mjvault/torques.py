@@ -59,7 +59,7 @@ class Poly6Torques:
         return self.hand + self.shoulder + self.hip
 
     @classmethod
-    def from_vector(cls, x) -> "Poly6Torques":
+    def from_vector(cls, x) -> Poly6Torques:
         x = [float(v) for v in x]
         if len(x) != 3 * N_COEFFICIENTS:
             raise TorquesError("coefficients", f"need 21 values, got {len(x)}")
@@ -69,7 +69,7 @@ class Poly6Torques:
         return {"basis": "poly6", "coefficients": {j: list(getattr(self, j)) for j in JOINTS}}
 
     @classmethod
-    def from_json_dict(cls, data) -> "Poly6Torques":
+    def from_json_dict(cls, data) -> Poly6Torques:
         """Parse the TORQUES.json structure; errors name the offending field."""
         if not isinstance(data, dict):
             raise TorquesError("torques", "must be a JSON object")

@@ -9,9 +9,9 @@ import pickle
 
 import numpy as np
 import pytest
+from tolerances import CMAES_PENALISED_ATOL, CMAES_PENALISED_X_ATOL, SLSQP_OPTIMUM_ATOL
 
 from mjvault.optimize.adapters import CMAES, penalised, slsqp_polish
-from tolerances import CMAES_PENALISED_ATOL, CMAES_PENALISED_X_ATOL, SLSQP_OPTIMUM_ATOL
 
 X_2D = np.array([1.5, 0.5])
 C_5D = np.array([3.0, 2.0, 1.0, 0.0, -1.0])

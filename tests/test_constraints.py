@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tolerances import CONSTRAINT_RTOL
 
 import mjvault
 from mjvault.optimize import constraints
@@ -28,7 +29,6 @@ from mjvault.optimize.constraints import (
     max_violation,
 )
 from mjvault.result import TRAJECTORY_COLUMNS
-from tolerances import CONSTRAINT_RTOL
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])

@@ -21,12 +21,12 @@ import time
 from pathlib import Path
 
 import pytest
+from tolerances import REPRODUCED_HEIGHT_ATOL_M
 
 import mjvault
 from mjvault.optimize.job import load_job
 from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
 from mjvault.torques import Poly6Torques
-from tolerances import REPRODUCED_HEIGHT_ATOL_M
 
 REPO = Path(__file__).resolve().parents[1]
 BENCHMARK_TOML = REPO / "optimize" / "benchmark.toml"

@@ -4,17 +4,17 @@ import math
 
 import numpy as np
 import pytest
-
-from mjvault import kinematics
-from mjvault.scenario import BENCHMARK
-from mjvault.simulate import setup, simulate
-from mjvault.torques import ZERO, Poly6Torques
 from tolerances import (
     ANGULAR_MOMENTUM_RTOL,
     LEDGER_RTOL,
     RELEASE_CHORD_RTOL,
     STEP_CONVERGENCE_M,
 )
+
+from mjvault import kinematics
+from mjvault.scenario import BENCHMARK
+from mjvault.simulate import setup, simulate
+from mjvault.torques import ZERO, Poly6Torques
 
 SHORT = BENCHMARK.replace(max_time_s=0.6)
 

@@ -9,7 +9,6 @@ poly6 form, is a starting point for the open-loop optimisation (DESIGN §7).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -45,7 +44,7 @@ class Tracker:
 
 
 def _clip(x, lim):
-    return lim if x > lim else (-lim if x < -lim else x)
+    return lim if x > lim else (max(x, -lim))
 
 
 def _interp(t, knots, values):

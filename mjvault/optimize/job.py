@@ -72,7 +72,7 @@ class Job:
     settings: Settings = Settings()
     bounds: Bounds = Bounds()
 
-    def replace_settings(self, **changes) -> "Job":
+    def replace_settings(self, **changes) -> Job:
         return dataclasses.replace(self, settings=dataclasses.replace(self.settings, **changes))
 
     def as_dict(self) -> dict:

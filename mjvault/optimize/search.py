@@ -30,13 +30,12 @@ import time
 
 import numpy as np
 
-from mjvault import io
+from mjvault import io, poletable
 from mjvault.optimize import adapters, constraints
 from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.feedback import Tracker, fit_poly6
 from mjvault.optimize.job import Job
 from mjvault.optimize.problem import Evaluation, evaluate
-from mjvault import poletable
 from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
 
