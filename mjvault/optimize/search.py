@@ -199,7 +199,8 @@ def _progress_line(state: _State, gen: int, budget_left: int, rate: float) -> st
     best = f"{state.best_feasible_h:.3f} m" if state.best_feasible_x is not None else "none yet"
     eta = budget_left / rate if rate > 0 else float("nan")
     last = state.history[-1] if state.history else {}
-    return (f"{state.phase:6s} start {state.start + 1} gen {gen:4d} | best feasible {best} | "
+    where = f"start {state.start + 1}" if state.phase in ("seed", "screen") else "best start"
+    return (f"{state.phase:6s} {where} gen {gen:4d} | best feasible {best} | "
             f"max violation {last.get('max_violation', float('nan')):.4f} | "
             f"{rate:6.1f} eval/s | ETA {eta:5.0f} s")
 
