@@ -17,12 +17,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import dataclasses
 import functools
 import math
-from typing import Protocol, Union
+from typing import Protocol
 
 import mujoco
 import numpy as np
 
-from mjvault import elastica, kinematics, poletable
+from mjvault import crossing, elastica, kinematics, poletable
 from mjvault.anthropometry import Segments, segments
 from mjvault.initial import InitialState, initial_state
 from mjvault.model import build_model
@@ -37,8 +37,6 @@ from mjvault.scenario import Scenario
 from mjvault.torques import Poly6Torques
 
 G = kinematics.GRAVITY_MPS2
-# Relative tolerance on the sub-step that reaches the release chord.
-_RELEASE_TAU_RTOL = 1e-12
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +77,7 @@ class Controller(Protocol):
     def torques(self, t: float, qpos, qvel) -> tuple[float, float, float]: ...
 
 
-Controls = Union[Poly6Torques, Controller]
+Controls = Poly6Torques | Controller
 
 
 def torques_at(controls: Controls, t, q, v) -> np.ndarray:
@@ -205,7 +203,7 @@ def _integrate(su: Setup, controls: Controls):
     dt = sc.timestep_s
     l1 = su.segments.l1_m
     release = sc.release_chord_fraction * sc.pole_length_m
-    n_max = int(math.floor(sc.max_time_s / dt + 1e-9))
+    n_max = math.floor(sc.max_time_s / dt + 1e-9)
     callback = _PoleForce(su, controls, d)
     qpos, qvel = d.qpos, d.qvel
     rows_q = [qpos.copy()]
@@ -229,11 +227,11 @@ def _integrate(su: Setup, controls: Controls):
             # Release: the chord crosses the release value upward within this step. A
             # pole recoiling fast can also go straight before the step ends; the
             # crossing is then still inside the step.
-            crossing = chord < release and (
+            crosses = chord < release and (
                 (new_chord is not None and new_chord >= release)
                 or (failure == "straight" and _chord_rate(l1, rows_q[-1], rows_v[-1]) > 0.0)
             )
-            located = crossing and _locate_release(
+            located = crosses and _locate_release(
                 m, d, callback, rows_t[-1], rows_q[-1], rows_v[-1], dt, chord, new_chord,
                 release, l1,
             )
@@ -258,20 +256,14 @@ def _integrate(su: Setup, controls: Controls):
 
 
 def _locate_release(m, d, callback, t0, q0, v0, dt, c0, c1, target, l1):
-    """Sub-step length τ at which the chord reaches `target` (Illinois regula falsi).
+    """(t, qpos, qvel) where the chord reaches `target` inside the step, or None.
 
-    Each trial re-integrates one RK4 step of length τ from the start of the step, so the
-    release state is as accurate as any step of the vault. `c1` is the chord after the
-    full step, or None when that step failed (the pole went straight within it): a
-    failed trial counts as past the target and the bracket is bisected.
+    Each trial re-integrates one RK4 step of length τ from the start of the step, so
+    the release state is as accurate as any step of the vault. `c1` is the chord after
+    the full step, or None when that step failed (the pole went straight within it).
     """
-    lo, hi = 0.0, dt
-    g_lo = c0 - target
-    g_hi = None if c1 is None else c1 - target
-    side = 0
-    best = None
-    for _ in range(100):
-        tau = 0.5 * (lo + hi) if g_hi is None else hi - g_hi * (hi - lo) / (g_hi - g_lo)
+
+    def trial(tau):
         d.qpos[:] = q0
         d.qvel[:] = v0
         d.time = t0
@@ -279,29 +271,16 @@ def _locate_release(m, d, callback, t0, q0, v0, dt, c0, c1, target, l1):
         callback.failure = None
         mujoco.mj_step(m, d)
         if callback.failure is not None:
-            hi, g_hi, side = tau, None, 0
-            continue
-        g = _chord(l1, d.qpos) - target
-        if g >= 0.0:
-            best = (tau, d.qpos.copy(), d.qvel.copy())
-        if abs(g) <= 1e-13 * target or hi - lo <= _RELEASE_TAU_RTOL * dt:
-            best = (tau, d.qpos.copy(), d.qvel.copy())
-            break
-        if g < 0.0:
-            lo, g_lo = tau, g
-            if side == -1 and g_hi is not None:
-                g_hi *= 0.5
-            side = -1
-        else:
-            hi, g_hi = tau, g
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
+            return None, None
+        return _chord(l1, d.qpos) - target, (d.qpos.copy(), d.qvel.copy())
+
+    found = crossing.locate(trial, dt, c0 - target, None if c1 is None else c1 - target, target)
     m.opt.timestep = dt
     callback.failure = None
-    if best is None:
+    if found is None:
         return None
-    return t0 + best[0], best[1], best[2]
+    tau, (q, v) = found
+    return t0 + tau, q, v
 
 
 def pole_along(su: Setup, t1, hand):

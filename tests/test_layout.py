@@ -6,7 +6,7 @@ import pathlib
 import mjvault
 
 PACKAGE = pathlib.Path(mjvault.__file__).resolve().parent
-CORE = ("anthropometry", "model", "elastica", "poletable", "kinematics", "initial",
+CORE = ("anthropometry", "model", "elastica", "poletable", "kinematics", "initial", "crossing",
         "simulate", "scenario", "torques", "result")
 OUTER = ("mjvault.optimize", "mjvault.io", "mjvault.plots", "mjvault.render",
          "mjvault.cli", "mjvault.rundir", "mjvault.config", "mjvault.validate",

@@ -43,7 +43,7 @@ import math
 import numpy as np
 from scipy import optimize, special
 
-from mjvault import elastica
+from mjvault import crossing, elastica
 from mjvault.anthropometry import Segments, segments
 from mjvault.initial import initial_state
 from mjvault.kinematics import GRAVITY_MPS2
@@ -52,9 +52,6 @@ from mjvault.scenario import Scenario
 POLE_SOLVERS = ("elastica", "fsolve")
 STOP_RELEASED = "released"
 STOP_TIME_LIMIT = "time_limit"
-# The release sub-step is located to this fraction of the step.
-_RELEASE_TAU_RTOL = 1e-12
-_RELEASE_ITERATIONS = 100
 
 
 # --- equations of motion (Appendix B) --------------------------------------------------
@@ -446,39 +443,20 @@ def _chord_rate(seg: Segments, y) -> float:
 def _locate_release(dyn, seg, t0, y0, dt, c0, c1, target):
     """(t, y) where the chord reaches ``target`` within the step, or None.
 
-    Each trial re-integrates one RK4 step of length τ from the step's start; τ comes
-    from regula falsi with the Illinois modification, or bisection after a trial in
-    which the pole went straight (that trial counts as past the target).
+    Each trial re-integrates one RK4 step of length τ from the step's start
+    (`mjvault.crossing.locate`: regula falsi, bisection after a trial in which the
+    pole went straight).
     """
-    lo, hi = 0.0, dt
-    g_lo = c0 - target
-    g_hi = None if c1 is None else c1 - target
-    side = 0
-    best = None
-    for _ in range(_RELEASE_ITERATIONS):
-        tau = 0.5 * (lo + hi) if g_hi is None else hi - g_hi * (hi - lo) / (g_hi - g_lo)
+
+    def trial(tau):
         dyn.failure = None
         y = rk4_step(dyn, t0, y0, tau)
         if dyn.failure is not None:
-            hi, g_hi, side = tau, None, 0
-            continue
-        g = _chord(seg, y) - target
-        if g >= 0.0:
-            best = (tau, y)
-        if abs(g) <= 1e-13 * target or hi - lo <= _RELEASE_TAU_RTOL * dt:
-            best = (tau, y)
-            break
-        if g < 0.0:
-            lo, g_lo = tau, g
-            if side == -1 and g_hi is not None:
-                g_hi *= 0.5
-            side = -1
-        else:
-            hi, g_hi = tau, g
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
+            return None, None
+        return _chord(seg, y) - target, y
+
+    found = crossing.locate(trial, dt, c0 - target, None if c1 is None else c1 - target, target)
     dyn.failure = None
-    if best is None:
+    if found is None:
         return None
-    return t0 + best[0], best[1]
+    return t0 + found[0], found[1]
