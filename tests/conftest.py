@@ -4,3 +4,39 @@ headless backend is chosen here, before any test module imports mujoco."""
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+import json
+from pathlib import Path
+
+import pytest
+
+import mjvault
+
+PACKAGE = Path(mjvault.__file__).resolve().parent
+# The example ships in the wheel as mjvault/data/; in a source tree it is in examples/.
+EXAMPLE_TORQUES = [PACKAGE / "data" / "example_torques.json",
+                   PACKAGE.parent / "examples" / "example_torques.json"]
+
+
+def example_torques():
+    """The shipped example torques (a modest constant profile if it is missing)."""
+    from mjvault.torques import Poly6Torques
+
+    for path in EXAMPLE_TORQUES:
+        if path.is_file():
+            return Poly6Torques.from_json_dict(json.loads(path.read_text()))
+    return Poly6Torques(hand=(0.0,) * 6 + (300.0,), shoulder=(0.0,) * 5 + (200.0, 0.0))
+
+
+@pytest.fixture(scope="session")
+def run_dir(tmp_path_factory):
+    """A run directory of a 0.5 s benchmark vault with the example torques."""
+    from mjvault import io
+    from mjvault.scenario import BENCHMARK
+    from mjvault.simulate import simulate
+
+    short = BENCHMARK.replace(max_time_s=0.5)
+    out = tmp_path_factory.mktemp("run")
+    torques = example_torques()
+    io.write_simulation(out, scenario=short, torques=torques, result=simulate(short, torques))
+    return out

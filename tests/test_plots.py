@@ -1,25 +1,15 @@
 """Figures of a run and the run-directory reader they rest on."""
 
 import json
-from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-import mjvault
-from mjvault import io
 from mjvault.plots import energy_components, events, plot_run
 from mjvault.rundir import RunDirError, load_run
 from mjvault.scenario import BENCHMARK
-from mjvault.simulate import simulate
-from mjvault.torques import Poly6Torques
 
-PACKAGE = Path(mjvault.__file__).resolve().parent
-# The example ships in the wheel as mjvault/data/; in a source tree it is in examples/.
-EXAMPLE_TORQUES = [PACKAGE / "data" / "example_torques.json",
-                   PACKAGE.parent / "examples" / "example_torques.json"]
-SHORT = BENCHMARK.replace(max_time_s=0.5)
 FIGURES = ("torques", "powers", "energy", "kinogram")
 # A 150-dpi figure with axes, curves and text is tens of kB; a blank one a few.
 MIN_PNG_BYTES = 20_000
@@ -27,21 +17,6 @@ MIN_PNG_STD = 5.0
 # Actuator work from the trapezoid rule on power vs the ledger's ∫T dφ: both second
 # order in the 5 ms step, a few J apart over a vault of ~4 kJ.
 WORK_BALANCE_RTOL = 2e-3
-
-
-def example_torques() -> Poly6Torques:
-    for path in EXAMPLE_TORQUES:
-        if path.is_file():
-            return Poly6Torques.from_json_dict(json.loads(path.read_text()))
-    return Poly6Torques(hand=(0.0,) * 6 + (300.0,), shoulder=(0.0,) * 5 + (200.0, 0.0))
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    torques = example_torques()
-    io.write_simulation(out, scenario=SHORT, torques=torques, result=simulate(SHORT, torques))
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +87,7 @@ def test_max_bend_is_the_minimum_chord(run_dir):
 def test_load_run_reads_back_what_simulate_wrote(run_dir):
     run = load_run(run_dir)
     result = json.loads((run_dir / "result.json").read_text())
-    assert run.scenario == SHORT
+    assert run.scenario == BENCHMARK.replace(max_time_s=0.5)  # the run_dir fixture
     assert run.height_m == result["height_m"] and run.stop_reason == result["stop_reason"]
     assert run.history is None
     assert run.trajectory["t_s"][0] == 0.0

@@ -2,7 +2,6 @@
 drawn from the elastica, and a clear error instead of a crash without OpenGL."""
 
 import gc
-import json
 import os
 import subprocess
 import sys
@@ -14,7 +13,6 @@ import numpy as np
 import pytest
 
 import mjvault
-from mjvault import io
 from mjvault.render import (
     RenderArgumentError,
     RenderError,
@@ -24,35 +22,15 @@ from mjvault.render import (
 )
 from mjvault.rundir import RunDirError, load_run
 from mjvault.scenario import BENCHMARK
-from mjvault.simulate import simulate
-from mjvault.torques import Poly6Torques
 
 PACKAGE = Path(mjvault.__file__).resolve().parent
-# The example ships in the wheel as mjvault/data/; in a source tree it is in examples/.
-EXAMPLE_TORQUES = [PACKAGE / "data" / "example_torques.json",
-                   PACKAGE.parent / "examples" / "example_torques.json"]
-SHORT = BENCHMARK.replace(max_time_s=0.5)
+
 # A frame of the scene has sky, track, mat and vaulter: far from one colour.
 MIN_FRAME_STD = 10.0
 # The camera follows the vaulter, so the background slides: first and last frames differ.
 MIN_MOTION = 5.0
 # 0.5 s at 20 fps: 10 intervals, so one frame each is cheap and the test stays fast.
 FPS = 20
-
-
-def example_torques() -> Poly6Torques:
-    for path in EXAMPLE_TORQUES:
-        if path.is_file():
-            return Poly6Torques.from_json_dict(json.loads(path.read_text()))
-    return Poly6Torques(hand=(0.0,) * 6 + (300.0,), shoulder=(0.0,) * 5 + (200.0, 0.0))
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("run")
-    torques = example_torques()
-    io.write_simulation(out, scenario=SHORT, torques=torques, result=simulate(SHORT, torques))
-    return out
 
 
 def read_frames(path):
