@@ -15,7 +15,7 @@ FIGURES = ("torques", "powers", "energy", "kinogram")
 MIN_PNG_BYTES = 20_000
 MIN_PNG_STD = 5.0
 # Actuator work from the trapezoid rule on power vs the ledger's ∫T dφ: both second
-# order in the 5 ms step, a few J apart over a vault of ~4 kJ.
+# order in the 10 ms step, a few J apart over a vault of ~4 kJ.
 WORK_BALANCE_RTOL = 2e-3
 
 
