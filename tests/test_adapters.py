@@ -214,3 +214,18 @@ def test_slsqp_polish_without_iterations_returns_the_start():
     res = slsqp_polish(batch, [0.25, 0.5], maxiter=0, feasibility_tol=1e-3)
     np.testing.assert_array_equal(res.x, [0.25, 0.5])
     assert res.f == f_2d([0.25, 0.5]) and res.visited == 1
+
+
+def test_slsqp_polish_judges_points_by_the_violation_batch_names():
+    # A smooth stand-in g (what SLSQP sees) and an authoritative violation that also
+    # forbids x0 > 0.5: the answer must satisfy the authoritative one, not just g.
+    def authoritative(p):
+        return max(float(np.max(g_2d(p))), float(p[0]) - 0.5)
+
+    def batch(points):
+        return [(f_2d(p), g_2d(p), authoritative(p)) for p in points]
+
+    res = slsqp_polish(batch, [0.0, 0.0], maxiter=50, feasibility_tol=1e-9)
+    assert authoritative(res.x) <= 1e-9
+    assert res.x[0] <= 0.5 + 1e-9
+    assert res.f > 0.5 + SLSQP_OPTIMUM_ATOL  # the g-only optimum (1.5, 0.5) is excluded

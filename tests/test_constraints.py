@@ -27,6 +27,7 @@ from mjvault.optimize.constraints import (
     feasible,
     hand_torque_bound,
     max_violation,
+    path_values,
 )
 from mjvault.result import TRAJECTORY_COLUMNS
 
@@ -286,6 +287,63 @@ def read_trajectory_csv(path) -> dict[str, np.ndarray]:
         rows = list(csv.reader(fh))
     header, body = rows[0], rows[1:]
     return {name: np.array([float(r[i]) for r in body]) for i, name in enumerate(header)}
+
+
+# --- instant by instant (the smooth constraints SLSQP sees) -------------------------------
+
+def path_of(tr, samples=N, bounds=DEFAULT_BOUNDS):
+    return path_values(tr, samples, pole_length_m=L, bounds=bounds)
+
+
+@pytest.mark.parametrize("column, index, value", [
+    ("torque_hand_Nm", 80, -700.0), ("torque_shoulder_Nm", 10, 650.0),
+    ("torque_hip_Nm", 99, -330.0), ("power_shoulder_W", 30, -2600.0),
+    ("power_hip_W", 70, 2900.0), ("shoulder_angle_rad", 5, -0.9),
+    ("hip_angle_rad", 40, 2.9), ("feet_z_m", 3, -0.1), ("chord_m", 100, 4.6),
+    ("tip_tangent_rad", 60, -0.2), (None, 0, 0.0),
+])
+def test_path_values_peak_where_the_maxima_over_time_are(column, index, value):
+    tr = feasible_trajectory() if column is None else edited(column, index, value)
+    g, path = g_of(tr), path_of(tr)
+    assert set(path) == set(constraints.PATH_CONSTRAINTS) & set(g)
+    for name, rows in path.items():
+        assert rows.shape[-1] == N
+        assert np.max(rows) == pytest.approx(g[name], rel=CONSTRAINT_RTOL, abs=1e-12), name
+    if column is not None:
+        violated = max(path, key=lambda k: np.max(path[k]))
+        assert int(np.argmax(np.max(path[violated], axis=0))) == index
+
+
+def test_path_values_keep_their_length_and_hold_the_release_row():
+    tr = feasible_trajectory()
+    short = {k: v[:61] for k, v in tr.items()}  # released at t = 0.6 s
+    path = path_of(short, samples=N)
+    for name, rows in path.items():
+        assert rows.shape[-1] == N
+        np.testing.assert_array_equal(rows[..., 60:], np.repeat(rows[..., 60:61], N - 60, axis=-1))
+    # A bound switched off is not sampled either; the optional hand power bound is.
+    assert "shoulder_power" not in path_of(tr, bounds=Bounds(shoulder_power_W=None))
+    hand = path_of(tr, bounds=Bounds(hand_power_W=2000.0))["hand_power"]
+    assert np.max(hand) == pytest.approx(4000.0 / 2000.0 - 1.0)
+
+
+def test_path_values_are_smooth_where_the_maximum_has_a_kink():
+    # Two torque peaks of nearly equal height: the maximum over time switches from one
+    # to the other as a parameter moves (a kink), each sampled value moves linearly.
+    tr = feasible_trajectory()
+    t = tr["t_s"]
+
+    def with_peaks(a):
+        edit = dict(tr)
+        edit["torque_shoulder_Nm"] = 400.0 * (np.exp(-((t - 0.2) / 0.02) ** 2) * (1.0 + a)
+                                              + np.exp(-((t - 0.7) / 0.02) ** 2) * (1.0 - a))
+        return edit
+
+    a = np.array([-0.01, 0.0, 0.01])
+    rows = np.array([path_of(with_peaks(x))["shoulder_torque"][0] for x in a])
+    np.testing.assert_allclose(rows[1], 0.5 * (rows[0] + rows[2]), atol=1e-12)  # linear
+    maxima = np.array([g_of(with_peaks(x))["shoulder_torque"] for x in a])
+    assert maxima[1] < 0.5 * (maxima[0] + maxima[2]) - 1e-4  # the maximum has a kink
 
 
 def test_result_constraints_recomputed_from_the_written_trajectory(tmp_path):

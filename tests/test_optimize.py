@@ -47,6 +47,8 @@ seed_evaluations = 96
 screen_evaluations = 48
 evaluations = 240
 slsqp_iterations = 1
+# A small first step: the few hundred evaluations stay near the tracker seed.
+sigma0 = 0.05
 
 [bounds]
 bar_x_min_m = -2.0

@@ -85,22 +85,26 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
                  fd_step: float = FD_STEP) -> PolishResult:
     """Minimise f subject to g ≤ 0 with SLSQP from a feasible x0.
 
-    batch(points) → [(f, g), ...]. Gradients by forward differences, each batch of
-    n + 1 points evaluated together. SLSQP can claim success at an infeasible point, so
-    every visited point is re-checked and the best one with max g ≤ feasibility_tol is
-    returned (x0 itself when nothing visited is better).
+    batch(points) → [(f, g), ...] or [(f, g, violation), ...]. Gradients by forward
+    differences, each batch of n + 1 points evaluated together. SLSQP can claim success
+    at an infeasible point, so every visited point is re-checked and the best one with
+    violation ≤ feasibility_tol is returned (x0 itself when nothing visited is better).
+    The violation is max g unless batch names its own (e.g. the problem's authoritative
+    check, when g is a smoothed stand-in for it).
     """
     x0 = np.asarray(x0, dtype=float)
     n = len(x0)
-    cache: dict[bytes, tuple[float, np.ndarray]] = {}
+    cache: dict[bytes, tuple[float, np.ndarray, float]] = {}
 
     def get(points):
         todo = []
         for p in points:
             if p.tobytes() not in cache and all(p.tobytes() != q.tobytes() for q in todo):
                 todo.append(p)
-        for p, (f, g) in zip(todo, batch(todo) if todo else ()):
-            cache[p.tobytes()] = (float(f), np.asarray(g, dtype=float))
+        for p, value in zip(todo, batch(todo) if todo else ()):
+            f, g = float(value[0]), np.asarray(value[1], dtype=float)
+            violation = float(value[2]) if len(value) > 2 else float(np.max(g, initial=-math.inf))
+            cache[p.tobytes()] = (f, g, violation)
         return [cache[p.tobytes()] for p in points]
 
     def around(x):
@@ -112,14 +116,14 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
 
     def jac(x):
         vals = around(x)
-        return np.array([(f - vals[0][0]) / fd_step for f, _ in vals[1:]])
+        return np.array([(v[0] - vals[0][0]) / fd_step for v in vals[1:]])
 
     def cons(x):
         return -get([np.asarray(x, dtype=float)])[0][1]
 
     def cons_jac(x):
         vals = around(x)
-        return -np.array([(g - vals[0][1]) / fd_step for _, g in vals[1:]]).T
+        return -np.array([(v[1] - vals[0][1]) / fd_step for v in vals[1:]]).T
 
     f0 = fun(x0)
     if maxiter > 0:
@@ -129,7 +133,7 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
             options={"maxiter": maxiter, "ftol": 1e-9},
         )
     best_x, best_f = x0, f0
-    for key, (f, g) in cache.items():
-        if np.max(g, initial=-math.inf) <= feasibility_tol and f < best_f:
+    for key, (f, _, violation) in cache.items():
+        if violation <= feasibility_tol and f < best_f:
             best_x, best_f = np.frombuffer(key, dtype=float).copy(), f
     return PolishResult(best_x, best_f, len(cache))

@@ -89,6 +89,62 @@ def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: floa
     return {k: (v if math.isfinite(v) else 1e6) for k, v in g.items()}
 
 
+# The constraints that hold at every instant, sampled one by one for SLSQP (path_values).
+PATH_CONSTRAINTS = (
+    "chord_below_length", "pole_bow_side", "above_ground", "shoulder_max", "shoulder_min",
+    "hip_max", "hip_min", "hand_torque", "shoulder_torque", "hip_torque",
+    "shoulder_power", "hip_power", "hand_power",
+)
+
+
+def path_values(trajectory, samples: int, *, pole_length_m: float,
+                bounds: Bounds = Bounds()) -> dict[str, np.ndarray]:
+    """The instant-by-instant constraints of `evaluate`, at `samples` fixed rows.
+
+    A maximum over time has a kink wherever its worst instant jumps, which stalls a
+    gradient method; sampled one instant per constraint, each value is smooth in the
+    torques. Row k is the trajectory's row k (the step grid) or, past its end, the last
+    row (the release instant), so the vector keeps its length as the release time moves
+    and changes continuously when a row passes the release. |x| ≤ b becomes the two
+    smooth constraints ±x/b − 1. Normalised as in `evaluate`; the maximum of each
+    entry over all rows is its `evaluate` value (name → array of shape (n, samples)).
+    """
+    tr = trajectory
+    t = np.asarray(tr["t_s"])
+    rows = np.minimum(np.arange(samples), len(t) - 1)
+
+    def col(name):
+        return np.asarray(tr[name], dtype=float)[rows]
+
+    chord_all = np.asarray(tr["chord_m"])
+    i_bend = int(np.argmin(chord_all))
+    out = {
+        "chord_below_length": (col("chord_m") / pole_length_m - 1.0)[None],
+        "pole_bow_side": (-np.minimum(col("base_tangent_rad"), col("tip_tangent_rad"))
+                          / _BEND_SCALE_RAD)[None],
+        "above_ground": np.stack([-col(k) / _GROUND_SCALE_M
+                                  for k in ("hand_z_m", "shoulder_z_m", "hip_z_m", "feet_z_m")]),
+    }
+    th, ps = col("shoulder_angle_rad"), col("hip_angle_rad")
+    out["shoulder_max"] = ((th - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))[None]
+    out["shoulder_min"] = ((bounds.shoulder_min_rad - th) / _scale(bounds.shoulder_min_rad))[None]
+    out["hip_max"] = ((ps - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))[None]
+    out["hip_min"] = ((bounds.hip_min_rad - ps) / _scale(bounds.hip_min_rad))[None]
+    t1_bound = hand_torque_bound(t, t[i_bend], t[-1], bounds)[rows]
+    for name, column, bound in (
+        ("hand_torque", "torque_hand_Nm", t1_bound),
+        ("shoulder_torque", "torque_shoulder_Nm", bounds.shoulder_torque_Nm),
+        ("hip_torque", "torque_hip_Nm", bounds.hip_torque_Nm),
+        ("shoulder_power", "power_shoulder_W", bounds.shoulder_power_W),
+        ("hip_power", "power_hip_W", bounds.hip_power_W),
+        ("hand_power", "power_hand_W", bounds.hand_power_W),
+    ):
+        if bound is not None:
+            ratio = col(column) / bound
+            out[name] = np.stack([ratio - 1.0, -ratio - 1.0])
+    return {k: np.where(np.isfinite(v), v, 1e6) for k, v in out.items()}
+
+
 def _scale(bound_rad: float) -> float:
     """Joint limits are normalised by their magnitude (1 rad for a limit at zero)."""
     return abs(bound_rad) if bound_rad != 0.0 else 1.0

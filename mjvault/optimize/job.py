@@ -32,16 +32,16 @@ class Settings:
 
     seed: int = 1
     workers: int = 2
-    popsize: int = 16
+    popsize: int = 32
     starts: int = 1  # independent seeds, each screened by a short open-loop CMA-ES
     seed_evaluations: int = 2000  # per start: feedback-tracker phase (a complete vault)
     seed_sigma0: float = 0.6
     screen_evaluations: int = 1000  # per start: open-loop CMA-ES from the fitted seed
-    evaluations: int = 8000  # the best screened start continues for this many more
-    sigma0: float = 0.05  # in units of each joint's torque bound
+    evaluations: int = 9000  # the best screened start continues for this many more
+    sigma0: float = 0.15  # in units of each joint's torque bound
     basis_duration_s: float = 1.0  # Chebyshev nodes of the torque basis span [0, this]
     penalty_m: float = 30.0  # metres of height per unit of normalised violation
-    slsqp_iterations: int = 25
+    slsqp_iterations: int = 60
 
     def __post_init__(self):
         ints = ("seed", "workers", "popsize", "starts", "seed_evaluations",

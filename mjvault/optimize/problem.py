@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from mjvault.optimize import constraints
 from mjvault.scenario import Scenario
 from mjvault.simulate import Controls, simulate
@@ -16,6 +18,9 @@ class Evaluation:
     stop_reason: str
     release_time_s: float
     apex_x_m: float
+    # With path_samples: the sampled instant-by-instant constraints followed by the
+    # others (constraints.path_values), flat, for SLSQP; None otherwise.
+    path_g: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def max_violation(self) -> float:
@@ -27,8 +32,13 @@ class Evaluation:
 
 
 def evaluate(scenario: Scenario, controls: Controls,
-             bounds: constraints.Bounds = constraints.Bounds()) -> Evaluation:
-    """Simulate and score one vault (objective: height, DESIGN §5.5; constraints §6)."""
+             bounds: constraints.Bounds = constraints.Bounds(), *,
+             path_samples: int | None = None) -> Evaluation:
+    """Simulate and score one vault (objective: height, DESIGN §5.5; constraints §6).
+
+    path_samples: also return the smooth constraint vector `path_g` of that many rows
+    per instant-by-instant constraint (same length for every vault of a job).
+    """
     res = simulate(scenario, controls)
     g = constraints.evaluate(
         res.trajectory,
@@ -38,4 +48,10 @@ def evaluate(scenario: Scenario, controls: Controls,
         release_chord_fraction=scenario.release_chord_fraction,
         bounds=bounds,
     )
-    return Evaluation(res.height_m, g, res.stop_reason, res.release_time_s, res.apex_x_m)
+    path_g = None
+    if path_samples is not None:
+        sampled = constraints.path_values(res.trajectory, path_samples,
+                                          pole_length_m=scenario.pole_length_m, bounds=bounds)
+        others = [g[k] for k in sorted(g) if k not in sampled]
+        path_g = np.concatenate([sampled[k].ravel() for k in sorted(sampled)] + [np.array(others)])
+    return Evaluation(res.height_m, g, res.stop_reason, res.release_time_s, res.apex_x_m, path_g)

@@ -110,9 +110,9 @@ def _init_worker(job: Job):
 
 
 def _evaluate_in_worker(task):
-    phase, x = task
+    phase, x, path_samples = task
     job = _WORKER_JOB
-    return evaluate(job.scenario, _controls(job, phase, x), job.bounds)
+    return evaluate(job.scenario, _controls(job, phase, x), job.bounds, path_samples=path_samples)
 
 
 class _Evaluator:
@@ -128,8 +128,8 @@ class _Evaluator:
             ctx = multiprocessing.get_context("fork")
             self.pool = ctx.Pool(workers, initializer=_init_worker, initargs=(job,))
 
-    def __call__(self, phase, xs) -> list[Evaluation]:
-        tasks = [(phase, np.asarray(x, dtype=float)) for x in xs]
+    def __call__(self, phase, xs, path_samples=None) -> list[Evaluation]:
+        tasks = [(phase, np.asarray(x, dtype=float), path_samples) for x in xs]
         self.count += len(tasks)
         if self.pool is None:
             _init_worker(self.job)
@@ -343,17 +343,21 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
     s = job.settings
     if s.slsqp_iterations == 0 or state.best_feasible_x is None:
         return
-    names = None
+    # Constraints instant by instant (smooth, unlike their maxima over time) over the
+    # start's vault and a quarter more, so a later release stays covered; every visited
+    # point is still judged by the maxima over the whole vault.
+    start = evaluator("cmaes", [state.best_feasible_x])[0]
+    dt = job.scenario.timestep_s
+    release = start.release_time_s if math.isfinite(start.release_time_s) else job.scenario.max_time_s
+    samples = int(math.ceil(1.25 * release / dt)) + 2
 
     def batch(points):
-        nonlocal names
-        evals = evaluator("cmaes", points)
-        names = names or sorted(evals[0].g)
-        return [(-e.height_m, [e.g[k] for k in names]) for e in evals]
+        evals = evaluator("cmaes", points, path_samples=samples)
+        return [(-e.height_m, e.path_g, e.max_violation) for e in evals]
 
     polished = adapters.slsqp_polish(batch, state.best_feasible_x, maxiter=s.slsqp_iterations,
                                      feasibility_tol=constraints.FEASIBILITY_TOL)
-    state.evaluations += polished.visited
+    state.evaluations += polished.visited + 1
     if -polished.f > state.best_feasible_h:
         state.best_feasible_h, state.best_feasible_x = -polished.f, polished.x
     state.history.append({
