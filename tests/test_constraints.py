@@ -318,7 +318,7 @@ def test_path_values_keep_their_length_and_hold_the_release_row():
     tr = feasible_trajectory()
     short = {k: v[:61] for k, v in tr.items()}  # released at t = 0.6 s
     path = path_of(short, samples=N)
-    for name, rows in path.items():
+    for rows in path.values():
         assert rows.shape[-1] == N
         np.testing.assert_array_equal(rows[..., 60:], np.repeat(rows[..., 60:61], N - 60, axis=-1))
     # A bound switched off is not sampled either; the optional hand power bound is.

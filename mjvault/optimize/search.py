@@ -349,7 +349,7 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
     start = evaluator("cmaes", [state.best_feasible_x])[0]
     dt = job.scenario.timestep_s
     release = start.release_time_s if math.isfinite(start.release_time_s) else job.scenario.max_time_s
-    samples = int(math.ceil(1.25 * release / dt)) + 2
+    samples = math.ceil(1.25 * release / dt) + 2
 
     def batch(points):
         evals = evaluator("cmaes", points, path_samples=samples)
