@@ -43,8 +43,8 @@ seed = 1
 workers = 2
 popsize = 8
 starts = 2
-seed_evaluations = 96
-screen_evaluations = 48
+seed_evaluations = 192
+screen_evaluations = 96
 evaluations = 240
 slsqp_iterations = 1
 # A small first step: the few hundred evaluations stay near the tracker seed.
@@ -145,6 +145,31 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
         assert one.feasible and one.history[-1]["phase"] == "slsqp"
         assert one.height_m == one.history[-1]["best_height_m"]
     assert comparable(one) == comparable(two)
+
+
+@pytest.mark.parametrize("bar_x_min_m, screen, restarted", [(5.0, 96, True), (-2.0, 240, False)])
+def test_a_screen_without_a_feasible_vault_restarts_closer_to_its_seed(
+        bar_x_min_m, screen, restarted, easy_job_file):
+    # A bar window 5-6 m past the box admits no vault: the screen finds nothing
+    # feasible, so the open-loop search restarts from the seed at sigma0 / 3 (a new
+    # CMA-ES run: generation 1). With the easy window the screen finds a feasible
+    # vault and its run goes on.
+    job = load_job(easy_job_file).replace_settings(starts=1, screen_evaluations=screen,
+                                                   evaluations=48)
+    job = dataclasses.replace(job, bounds=dataclasses.replace(
+        job.bounds, bar_x_min_m=bar_x_min_m, bar_x_max_m=bar_x_min_m + 4.0))
+    res = optimize(job)
+    screen_rows = [r for r in res.history if r["phase"] == "screen"]
+    first = next(r for r in res.history if r["phase"] == "cmaes")
+    assert screen_rows
+    if restarted:
+        assert not res.feasible and all(math.isnan(r["best_height_m"]) for r in screen_rows)
+        assert first["generation"] == 1
+        assert first["sigma"] < 0.6 * screen_rows[-1]["sigma"]
+        assert first["sigma"] == pytest.approx(job.settings.sigma0 / 3.0, rel=0.3)
+    else:
+        assert math.isfinite(screen_rows[-1]["best_height_m"])
+        assert first["generation"] == screen_rows[-1]["generation"] + 1
 
 
 # --- SIGKILL and resume ---------------------------------------------------------------
@@ -333,6 +358,14 @@ def test_power_unbounded_job_is_the_benchmark_without_power_bounds():
     assert unbounded.settings == bench.settings
     assert unbounded.bounds == dataclasses.replace(bench.bounds, shoulder_power_W=None,
                                                    hip_power_W=None)
+
+
+def test_long_job_is_the_benchmark_with_a_larger_budget():
+    bench = load_job(BENCHMARK_TOML)
+    long = load_job(REPO / "optimize" / "benchmark_long.toml")
+    assert long.scenario == bench.scenario and long.bounds == bench.bounds
+    assert long.settings == dataclasses.replace(bench.settings, evaluations=60000)
+    assert long.settings.evaluations > 6 * bench.settings.evaluations
 
 
 # --- the benchmark job itself -----------------------------------------------------------------

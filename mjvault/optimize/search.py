@@ -8,9 +8,11 @@
    summed normalised violation, which ranks feasible vaults by height. With
    `starts` > 1, phases 1–2 run from several seeds for `screen_evaluations` each and
    the best screened run continues for `evaluations` more.
-3. **SLSQP** (scipy) polishing from the best feasible point with every constraint
-   g ≤ 0 explicit and forward-difference gradients; its answer is re-simulated and kept
-   only if it really is feasible and higher.
+3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
+   gradients and the instant-by-instant constraints sampled row by row
+   (`constraints.path_values`: smooth, where their maxima over time have kinks that
+   stall it). Every point it visits is judged by the maxima over the whole vault; its
+   answer is re-simulated and kept only if it really is feasible and higher.
 
 `optimize(job)` is a plain function (job in, result out). Populations and gradients are
 evaluated in worker processes; the result does not depend on their number. With
@@ -40,9 +42,11 @@ from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
+# A screen that found no feasible vault restarts from its seed with this × sigma0.
+_FALLBACK_SIGMA = 1.0 / 3.0
 
 
 class CheckpointError(ValueError):
@@ -151,6 +155,7 @@ class _Run:
 
     es: adapters.CMAES
     best_x: np.ndarray
+    start_x: np.ndarray | None = None
     best_f: float = math.inf
     best_feasible_x: np.ndarray | None = None
     best_feasible_h: float = -math.inf
@@ -241,6 +246,11 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 state.start += 1
                 state.phase = "seed" if state.start < s.starts else "cmaes"
                 state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
+                if state.run is not None and state.run.best_feasible_x is None:
+                    # No screen found a feasible vault: at sigma0 the population can
+                    # lose the seed's complete vault altogether (the pole force then
+                    # folds the arms back); restart the least penalised one closer.
+                    state.run = _new_run(job, state, "screen", fallback_from=state.run)
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
             _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
@@ -266,15 +276,19 @@ def _budget(job: Job, phase: str) -> int:
             "cmaes": s.screen_evaluations + s.evaluations}[phase]
 
 
-def _new_run(job: Job, state: _State, phase: str) -> _Run:
+def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None) -> _Run:
+    """A CMA-ES run for `phase`; fallback_from: restart that run's start, closer."""
     s = job.settings
     if phase == "seed":
         x0, sigma = np.zeros(_SEED_DIM), s.seed_sigma0
+    elif fallback_from is not None:
+        x0, sigma = fallback_from.start_x, _FALLBACK_SIGMA * s.sigma0
     else:
         x0, sigma = _basis(job).from_torques(state.seed_torques), s.sigma0
-    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + (phase == "screen"),
+    offset = 2 if fallback_from is not None else int(phase == "screen")
+    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + offset,
                         popsize=s.popsize, max_evaluations=_budget(job, phase))
-    return _Run(es, np.asarray(x0, dtype=float))
+    return _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
 
 
 def _best_screen(runs) -> _Run:
