@@ -150,10 +150,10 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
 @pytest.mark.parametrize("bar_x_min_m, screen, restarted", [(5.0, 96, True), (-2.0, 240, False)])
 def test_a_screen_without_a_feasible_vault_restarts_closer_to_its_seed(
         bar_x_min_m, screen, restarted, easy_job_file):
-    # A bar window 5-6 m past the box admits no vault: the screen finds nothing
-    # feasible, so the open-loop search restarts from the seed at sigma0 / 3 (a new
-    # CMA-ES run: generation 1). With the easy window the screen finds a feasible
-    # vault and its run goes on.
+    # A bar window 5-9 m past the box admits no vault, and every vault misses it by
+    # more than its width: the screen has lost, so the open-loop search restarts from
+    # the seed at sigma0 / 3 (a new CMA-ES run: generation 1). With the easy window
+    # the screen finds a feasible vault and its run goes on.
     job = load_job(easy_job_file).replace_settings(starts=1, screen_evaluations=screen,
                                                    evaluations=48)
     job = dataclasses.replace(job, bounds=dataclasses.replace(

@@ -7,7 +7,10 @@
    (`basis.NodeBasis`), constraints by a penalty of `penalty_m` metres per unit of
    summed normalised violation, which ranks feasible vaults by height. With
    `starts` > 1, phases 1–2 run from several seeds for `screen_evaluations` each and
-   the best screened run continues for `evaluations` more.
+   the best screened run continues for `evaluations` more. If no screen found a
+   feasible vault and the best one misses a constraint by its whole bound (the
+   population lost the seed's vault), the search restarts from that seed at
+   sigma0 / 3 instead.
 3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
    gradients and the instant-by-instant constraints sampled row by row
    (`constraints.path_values`: smooth, where their maxima over time have kinks that
@@ -45,7 +48,10 @@ CHECKPOINT_FILE = "checkpoint.pkl"
 CHECKPOINT_VERSION = 2
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
-# A screen that found no feasible vault restarts from its seed with this × sigma0.
+# A screen that lost the seed's vault — no feasible vault, and its least penalised one
+# misses a constraint by its whole bound or more (a vault that never releases counts
+# 1) — restarts from its seed with this × sigma0.
+_LOST_VIOLATION = 1.0
 _FALLBACK_SIGMA = 1.0 / 3.0
 
 
@@ -157,6 +163,7 @@ class _Run:
     best_x: np.ndarray
     start_x: np.ndarray | None = None
     best_f: float = math.inf
+    best_violation: float = math.inf  # max normalised violation at best_x
     best_feasible_x: np.ndarray | None = None
     best_feasible_h: float = -math.inf
 
@@ -246,10 +253,10 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 state.start += 1
                 state.phase = "seed" if state.start < s.starts else "cmaes"
                 state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
-                if state.run is not None and state.run.best_feasible_x is None:
-                    # No screen found a feasible vault: at sigma0 the population can
-                    # lose the seed's complete vault altogether (the pole force then
-                    # folds the arms back); restart the least penalised one closer.
+                if state.run is not None and _lost(state.run):
+                    # At sigma0 a population can lose the seed's complete vault
+                    # altogether and settle on vaults that never reach the bar;
+                    # restart that screen's start closer.
                     state.run = _new_run(job, state, "screen", fallback_from=state.run)
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
@@ -291,6 +298,11 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None) -> _Run
     return _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
 
 
+def _lost(run: _Run) -> bool:
+    """No feasible vault, and the least penalised one is far from feasible."""
+    return run.best_feasible_x is None and run.best_violation >= _LOST_VIOLATION
+
+
 def _best_screen(runs) -> _Run:
     """The screened start to continue: highest feasible vault, else least penalised."""
     feasible = [r for r in runs if r.best_feasible_x is not None]
@@ -317,7 +329,7 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
         fs = [penalised(e, s.penalty_m) for e in evals]
         for x, e, f in zip(xs, evals, fs):
             if f < run.best_f:
-                run.best_f, run.best_x = f, np.array(x)
+                run.best_f, run.best_x, run.best_violation = f, np.array(x), e.max_violation
             if phase != "seed" and e.feasible and e.height_m > run.best_feasible_h:
                 run.best_feasible_h, run.best_feasible_x = e.height_m, np.array(x)
                 if e.height_m > state.best_feasible_h:
