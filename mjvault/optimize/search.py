@@ -8,9 +8,9 @@
    summed normalised violation, which ranks feasible vaults by height. With
    `starts` > 1, phases 1–2 run from several seeds for `screen_evaluations` each and
    the best screened run continues for `evaluations` more. If no screen found a
-   feasible vault and the best one misses a constraint by its whole bound (the
-   population lost the seed's vault), the search restarts from that seed at
-   sigma0 / 3 instead.
+   feasible vault and the best vault of its last generation misses a constraint by
+   its whole bound (the population lost the seed's vault), the search restarts from
+   that seed at sigma0 / 3 instead.
 3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
    gradients and the instant-by-instant constraints sampled row by row
    (`constraints.path_values`: smooth, where their maxima over time have kinks that
@@ -48,9 +48,9 @@ CHECKPOINT_FILE = "checkpoint.pkl"
 CHECKPOINT_VERSION = 2
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
-# A screen that lost the seed's vault — no feasible vault, and its least penalised one
-# misses a constraint by its whole bound or more (a vault that never releases counts
-# 1) — restarts from its seed with this × sigma0.
+# A screen that lost the seed's vault — no feasible vault, and the least penalised one
+# of its last generation misses a constraint by its whole bound or more (a vault that
+# never releases counts 1) — restarts from its seed with this × sigma0.
 _LOST_VIOLATION = 1.0
 _FALLBACK_SIGMA = 1.0 / 3.0
 
@@ -163,7 +163,7 @@ class _Run:
     best_x: np.ndarray
     start_x: np.ndarray | None = None
     best_f: float = math.inf
-    best_violation: float = math.inf  # max normalised violation at best_x
+    last_violation: float = math.inf  # of the last generation's least penalised vault
     best_feasible_x: np.ndarray | None = None
     best_feasible_h: float = -math.inf
 
@@ -299,8 +299,8 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None) -> _Run
 
 
 def _lost(run: _Run) -> bool:
-    """No feasible vault, and the least penalised one is far from feasible."""
-    return run.best_feasible_x is None and run.best_violation >= _LOST_VIOLATION
+    """No feasible vault, and where the population is now is far from feasible."""
+    return run.best_feasible_x is None and run.last_violation >= _LOST_VIOLATION
 
 
 def _best_screen(runs) -> _Run:
@@ -329,7 +329,7 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
         fs = [penalised(e, s.penalty_m) for e in evals]
         for x, e, f in zip(xs, evals, fs):
             if f < run.best_f:
-                run.best_f, run.best_x, run.best_violation = f, np.array(x), e.max_violation
+                run.best_f, run.best_x = f, np.array(x)
             if phase != "seed" and e.feasible and e.height_m > run.best_feasible_h:
                 run.best_feasible_h, run.best_feasible_x = e.height_m, np.array(x)
                 if e.height_m > state.best_feasible_h:
@@ -337,6 +337,7 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
         es.tell(xs, fs)
         state.evaluations += len(xs)
         i_best = int(np.argmin(fs))
+        run.last_violation = evals[i_best].max_violation
         state.history.append({
             "phase": phase,
             "start": state.start,
