@@ -360,6 +360,14 @@ def test_power_unbounded_job_is_the_benchmark_without_power_bounds():
                                                    hip_power_W=None)
 
 
+def test_hand_power_bounded_job_is_the_benchmark_with_a_hand_power_bound():
+    bench = load_job(BENCHMARK_TOML)
+    bounded = load_job(REPO / "optimize" / "hand_power_bounded.toml")
+    assert bench.bounds.hand_power_W is None
+    assert bounded.scenario == bench.scenario and bounded.settings == bench.settings
+    assert bounded.bounds == dataclasses.replace(bench.bounds, hand_power_W=2000.0)
+
+
 def test_long_job_is_the_benchmark_with_a_larger_budget():
     bench = load_job(BENCHMARK_TOML)
     long = load_job(REPO / "optimize" / "benchmark_long.toml")
