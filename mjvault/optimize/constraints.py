@@ -50,17 +50,15 @@ def hand_torque_bound(t, t_max_bend: float, t_release: float, bounds: Bounds):
 
 def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: float,
              release_chord_fraction: float = 0.97, bounds: Bounds = Bounds()) -> dict[str, float]:
-    """Normalised constraint values g (≤ 0 satisfied) from trajectory columns."""
+    """Normalised constraint values g (≤ 0 satisfied) from trajectory columns.
+
+    The instant-by-instant constraints are the maxima over the vault of `_instants`.
+    """
     tr = trajectory
-    t = np.asarray(tr["t_s"])
     chord = np.asarray(tr["chord_m"])
-    i_bend = int(np.argmin(chord))
-    g = {}
-    g["chord_below_length"] = float(np.max(chord) / pole_length_m - 1.0)
-    bend = np.minimum(tr["base_tangent_rad"], tr["tip_tangent_rad"])
-    g["pole_bow_side"] = float(-np.min(bend) / _BEND_SCALE_RAD)
-    low = min(float(np.min(tr[k])) for k in ("hand_z_m", "shoulder_z_m", "hip_z_m", "feet_z_m"))
-    g["above_ground"] = -low / _GROUND_SCALE_M
+    at = _instants(tr, np.arange(len(chord)), pole_length_m=pole_length_m, bounds=bounds)
+    g = {name: float(np.max(at[name]))
+         for name in ("chord_below_length", "pole_bow_side", "above_ground")}
     # Vault ends only with the pole back to the release chord: distance still to go.
     target = release_chord_fraction * pole_length_m
     g["pole_released"] = 0.0 if released else float(
@@ -68,22 +66,7 @@ def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: floa
     window = bounds.bar_x_max_m - bounds.bar_x_min_m
     g["bar_window_near"] = (bounds.bar_x_min_m - apex_x_m) / window
     g["bar_window_far"] = (apex_x_m - bounds.bar_x_max_m) / window
-    th, ps = np.asarray(tr["shoulder_angle_rad"]), np.asarray(tr["hip_angle_rad"])
-    g["shoulder_max"] = float((np.max(th) - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))
-    g["shoulder_min"] = float((bounds.shoulder_min_rad - np.min(th)) / _scale(bounds.shoulder_min_rad))
-    g["hip_max"] = float((np.max(ps) - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))
-    g["hip_min"] = float((bounds.hip_min_rad - np.min(ps)) / _scale(bounds.hip_min_rad))
-    t1_bound = hand_torque_bound(t, t[i_bend], t[-1], bounds)
-    g["hand_torque"] = float(np.max(np.abs(tr["torque_hand_Nm"]) / t1_bound) - 1.0)
-    g["shoulder_torque"] = float(np.max(np.abs(tr["torque_shoulder_Nm"])) / bounds.shoulder_torque_Nm - 1.0)
-    g["hip_torque"] = float(np.max(np.abs(tr["torque_hip_Nm"])) / bounds.hip_torque_Nm - 1.0)
-    for name, col, bound in (
-        ("shoulder_power", "power_shoulder_W", bounds.shoulder_power_W),
-        ("hip_power", "power_hip_W", bounds.hip_power_W),
-        ("hand_power", "power_hand_W", bounds.hand_power_W),
-    ):
-        if bound is not None:
-            g[name] = float(np.max(np.abs(tr[col])) / bound - 1.0)
+    g.update((name, float(np.max(values))) for name, values in at.items() if name not in g)
     force = np.asarray(tr["pole_force_N"])
     g["pole_pushes"] = float(-np.min(force) / max(float(np.max(force)), 1.0))
     return {k: (v if math.isfinite(v) else 1e6) for k, v in g.items()}
@@ -109,16 +92,20 @@ def path_values(trajectory, samples: int, *, pole_length_m: float,
     smooth constraints ±x/b − 1. Normalised as in `evaluate`; the maximum of each
     entry over all rows is its `evaluate` value (name → array of shape (n, samples)).
     """
-    tr = trajectory
+    rows = np.minimum(np.arange(samples), len(trajectory["t_s"]) - 1)
+    at = _instants(trajectory, rows, pole_length_m=pole_length_m, bounds=bounds)
+    return {k: np.where(np.isfinite(v), v, 1e6) for k, v in at.items()}
+
+
+def _instants(tr, rows, *, pole_length_m: float, bounds: Bounds) -> dict[str, np.ndarray]:
+    """Each PATH_CONSTRAINTS value at the given trajectory rows (name → (n, len(rows)))."""
     t = np.asarray(tr["t_s"])
-    rows = np.minimum(np.arange(samples), len(t) - 1)
+    i_bend = int(np.argmin(np.asarray(tr["chord_m"])))
 
     def col(name):
         return np.asarray(tr[name], dtype=float)[rows]
 
-    chord_all = np.asarray(tr["chord_m"])
-    i_bend = int(np.argmin(chord_all))
-    out = {
+    at = {
         "chord_below_length": (col("chord_m") / pole_length_m - 1.0)[None],
         "pole_bow_side": (-np.minimum(col("base_tangent_rad"), col("tip_tangent_rad"))
                           / _BEND_SCALE_RAD)[None],
@@ -126,10 +113,10 @@ def path_values(trajectory, samples: int, *, pole_length_m: float,
                                   for k in ("hand_z_m", "shoulder_z_m", "hip_z_m", "feet_z_m")]),
     }
     th, ps = col("shoulder_angle_rad"), col("hip_angle_rad")
-    out["shoulder_max"] = ((th - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))[None]
-    out["shoulder_min"] = ((bounds.shoulder_min_rad - th) / _scale(bounds.shoulder_min_rad))[None]
-    out["hip_max"] = ((ps - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))[None]
-    out["hip_min"] = ((bounds.hip_min_rad - ps) / _scale(bounds.hip_min_rad))[None]
+    at["shoulder_max"] = ((th - bounds.shoulder_max_rad) / _scale(bounds.shoulder_max_rad))[None]
+    at["shoulder_min"] = ((bounds.shoulder_min_rad - th) / _scale(bounds.shoulder_min_rad))[None]
+    at["hip_max"] = ((ps - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))[None]
+    at["hip_min"] = ((bounds.hip_min_rad - ps) / _scale(bounds.hip_min_rad))[None]
     t1_bound = hand_torque_bound(t, t[i_bend], t[-1], bounds)[rows]
     for name, column, bound in (
         ("hand_torque", "torque_hand_Nm", t1_bound),
@@ -141,8 +128,8 @@ def path_values(trajectory, samples: int, *, pole_length_m: float,
     ):
         if bound is not None:
             ratio = col(column) / bound
-            out[name] = np.stack([ratio - 1.0, -ratio - 1.0])
-    return {k: np.where(np.isfinite(v), v, 1e6) for k, v in out.items()}
+            at[name] = np.stack([ratio - 1.0, -ratio - 1.0])
+    return at
 
 
 def _scale(bound_rad: float) -> float:
