@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from mjvault import io, kinematics
 from mjvault.anthropometry import segments
-from mjvault.optimize.constraints import FEASIBILITY_TOL, Bounds, hand_torque_bound
+from mjvault.optimize.constraints import FEASIBILITY_TOL, Bounds, hand_torque_bound, max_bend_time
 from mjvault.render import pole_centre_line
 from mjvault.rundir import Run, load_run
 
@@ -81,7 +81,7 @@ def _metadata(suffix):
 def events(run: Run) -> dict[str, float]:
     """Times (s) of maximum pole bend (minimum chord) and of the end of the trajectory."""
     tr = run.trajectory
-    return {"max_bend_s": float(tr["t_s"][np.argmin(tr["chord_m"])]), "end_s": run.duration_s}
+    return {"max_bend_s": max_bend_time(tr["t_s"], tr["chord_m"]), "end_s": run.duration_s}
 
 
 def _end_label(run: Run) -> str:

@@ -26,6 +26,7 @@ from mjvault.optimize.constraints import (
     evaluate,
     feasible,
     hand_torque_bound,
+    max_bend_time,
     max_violation,
     path_values,
 )
@@ -49,7 +50,10 @@ def feasible_trajectory() -> dict[str, np.ndarray]:
     """1 s of a plausible vault: chord 0.95 L → 0.76 L at t = 0.5 s → 0.97 L at release."""
     t = np.linspace(0.0, 1.0, N)
     bend = np.sin(np.pi * t)  # 0 at the ends, 1 at maximum bend
-    chord = np.where(t <= 0.5, 0.95 - 0.19 * bend, 0.97 - 0.21 * bend) * L
+    # From 0.95 L to 0.97 L, symmetric about its minimum within 0.05 s of it, so that
+    # the located maximum bend (max_bend_time) is exactly the sample at t = 0.5 s.
+    ramp = np.clip((np.abs(t - 0.5) - 0.05) / 0.45, 0.0, 1.0)
+    chord = (0.76 + 0.2 * (1.0 - bend) + 0.01 * np.sign(t - 0.5) * ramp**2 * (3 - 2 * ramp)) * L
     tr = {c: np.zeros(N) for c in TRAJECTORY_COLUMNS}
     tr.update({
         "t_s": t,
@@ -252,16 +256,57 @@ def test_hand_torque_constraint_matches_a_sample_by_sample_loop(seed):
     tr["chord_m"] = L * rng.uniform(0.7, 0.97, N)
     tr["torque_hand_Nm"] = rng.normal(0.0, 400.0, N)
     t = tr["t_s"]
-    i_bend = int(np.argmin(tr["chord_m"]))
+    t_bend = max_bend_time(t, tr["chord_m"])
     ratios = []
     for k in range(N):
-        if t[k] <= t[i_bend]:
+        if t[k] <= t_bend:
             bound = 600.0
         else:
-            bound = 600.0 - 500.0 * (t[k] - t[i_bend]) / (t[-1] - t[i_bend])
+            bound = 600.0 - 500.0 * (t[k] - t_bend) / (t[-1] - t_bend)
         ratios.append(abs(tr["torque_hand_Nm"][k]) / bound)
     assert g_of(tr)["hand_torque"] == pytest.approx(max(ratios) - 1.0, rel=CONSTRAINT_RTOL,
                                                     abs=1e-15)
+
+
+# --- the instant of maximum bend ------------------------------------------------------------
+
+# A parabola's vertex from three exact samples: round-off only.
+MAX_BEND_PARABOLA_ATOL_S = 1e-12
+# A smooth, asymmetric chord (cubic term) sampled every 10 ms: the three-point vertex
+# is off by ~8e-6 s (measured); 5e-5 s is a tenth of a millisecond, 1/200 of a step.
+MAX_BEND_SMOOTH_ATOL_S = 5e-5
+
+
+def release_grid(t_release=0.9437):
+    """10 ms steps and a shorter last one to the release, as a simulated vault has."""
+    return np.append(np.arange(0.0, t_release, 0.01), t_release)
+
+
+@pytest.mark.parametrize("t_star", [0.3, 0.3049, 0.305, 0.3051, 0.93, 0.9401])
+def test_max_bend_time_is_the_vertex_of_a_parabolic_chord(t_star):
+    t = release_grid()
+    chord = 3.5 + 7.0 * (t - t_star) ** 2
+    assert max_bend_time(t, chord) == pytest.approx(t_star, abs=MAX_BEND_PARABOLA_ATOL_S)
+
+
+def test_max_bend_time_moves_continuously_where_the_smallest_sample_changes():
+    t = release_grid()
+    located, sampled = [], []
+    for t_star in np.linspace(0.40, 0.42, 401):  # across two sample times, 5e-5 s apart
+        chord = 3.5 + 0.46 * (1.0 - np.cos(2.5 * (t - t_star))) + 0.2 * (t - t_star) ** 3
+        located.append(max_bend_time(t, chord))
+        sampled.append(t[np.argmin(chord)])
+        assert located[-1] == pytest.approx(t_star, abs=MAX_BEND_SMOOTH_ATOL_S)
+    # The sample time jumps by a whole step; the located time never by more than its
+    # input moved plus the vertex error.
+    assert np.max(np.abs(np.diff(sampled))) == pytest.approx(0.01)
+    assert np.max(np.abs(np.diff(located))) < 5e-5 + 2 * MAX_BEND_SMOOTH_ATOL_S
+
+
+def test_max_bend_time_at_either_end_is_that_end():
+    t = release_grid()
+    assert max_bend_time(t, 3.0 + t) == t[0]  # a pole straightening from take-off
+    assert max_bend_time(t, 3.0 - t) == t[-1]  # still bending at the end
 
 
 # --- a real optimised result, re-checked from trajectory.csv alone ----------------------------

@@ -6,6 +6,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+from mjvault.optimize.constraints import max_bend_time
 from mjvault.plots import energy_components, events, plot_run
 from mjvault.rundir import RunDirError, load_run
 from mjvault.scenario import BENCHMARK
@@ -80,7 +81,10 @@ def test_max_bend_is_the_minimum_chord(run_dir):
     run = load_run(run_dir)
     tr = run.trajectory
     ev = events(run)
-    assert ev["max_bend_s"] == tr["t_s"][np.argmin(tr["chord_m"])]
+    t, i = tr["t_s"], int(np.argmin(tr["chord_m"]))
+    # Located between the smallest chord sample's neighbours (constraints.max_bend_time).
+    assert t[max(i - 1, 0)] <= ev["max_bend_s"] <= t[min(i + 1, len(t) - 1)]
+    assert ev["max_bend_s"] == max_bend_time(tr["t_s"], tr["chord_m"])
     assert ev["end_s"] == tr["t_s"][-1]
 
 

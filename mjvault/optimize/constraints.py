@@ -40,6 +40,31 @@ _GROUND_SCALE_M = 1.0
 _BEND_SCALE_RAD = 0.1
 
 
+def max_bend_time(t, chord) -> float:
+    """Time (s) of maximum pole bend: the minimum of the chord, located between samples.
+
+    The vertex of the parabola through the smallest sample and its two neighbours
+    (any spacing, so the shorter last step to the release is fine), kept between
+    those neighbours. The sample time alone would jump by a whole step whenever the
+    smallest sample changes, and with it the narrowing of the hand-torque bound: a
+    jump in the constraint that no gradient method can follow. A minimum at either
+    end of the trajectory is that end's time.
+    """
+    t = np.asarray(t, dtype=float)
+    chord = np.asarray(chord, dtype=float)
+    i = int(np.argmin(chord))
+    if i == 0 or i == len(chord) - 1:
+        return float(t[i])
+    x0, x2 = t[i - 1] - t[i], t[i + 1] - t[i]  # about the middle sample, for accuracy
+    y0, y1, y2 = chord[i - 1], chord[i], chord[i + 1]
+    # Parabola a x² + b x + y1 through the three points; vertex at −b / 2a.
+    a = ((y2 - y1) / x2 - (y0 - y1) / x0) / (x2 - x0)
+    b = (y0 - y1) / x0 - a * x0
+    if not a > 0.0:
+        return float(t[i])
+    return float(t[i] + min(max(-b / (2.0 * a), x0), x2))
+
+
 def hand_torque_bound(t, t_max_bend: float, t_release: float, bounds: Bounds):
     """|T1| bound: constant until maximum bend, then linear to the release value."""
     t = np.asarray(t, dtype=float)
@@ -100,7 +125,7 @@ def path_values(trajectory, samples: int, *, pole_length_m: float,
 def _instants(tr, rows, *, pole_length_m: float, bounds: Bounds) -> dict[str, np.ndarray]:
     """Each PATH_CONSTRAINTS value at the given trajectory rows (name → (n, len(rows)))."""
     t = np.asarray(tr["t_s"])
-    i_bend = int(np.argmin(np.asarray(tr["chord_m"])))
+    t_bend = max_bend_time(t, tr["chord_m"])
 
     def col(name):
         return np.asarray(tr[name], dtype=float)[rows]
@@ -117,7 +142,7 @@ def _instants(tr, rows, *, pole_length_m: float, bounds: Bounds) -> dict[str, np
     at["shoulder_min"] = ((bounds.shoulder_min_rad - th) / _scale(bounds.shoulder_min_rad))[None]
     at["hip_max"] = ((ps - bounds.hip_max_rad) / _scale(bounds.hip_max_rad))[None]
     at["hip_min"] = ((bounds.hip_min_rad - ps) / _scale(bounds.hip_min_rad))[None]
-    t1_bound = hand_torque_bound(t, t[i_bend], t[-1], bounds)[rows]
+    t1_bound = hand_torque_bound(t, t_bend, t[-1], bounds)[rows]
     for name, column, bound in (
         ("hand_torque", "torque_hand_Nm", t1_bound),
         ("shoulder_torque", "torque_shoulder_Nm", bounds.shoulder_torque_Nm),
