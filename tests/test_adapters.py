@@ -59,6 +59,13 @@ def test_penalised_charges_only_violations():
     assert penalised(-2.0, [], 10.0) == -2.0
 
 
+def test_an_allowance_frees_summed_violations_up_to_it():
+    # Σ g⁺ = 0.3: within an allowance of 0.5 it is free, beyond 0.1 only the excess counts.
+    assert penalised(1.5, [0.1, -2.0, 0.2], 10.0, allowance=0.5) == 1.5
+    assert penalised(1.5, [0.1, -2.0, 0.2], 10.0, allowance=0.1) == pytest.approx(3.5, rel=1e-15)
+    assert penalised(1.5, [-1.0], 10.0, allowance=0.5) == 1.5
+
+
 # --- CMA-ES ----------------------------------------------------------------------------
 
 def test_cmaes_finds_the_2d_constrained_optimum():

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tolerances import REPRODUCED_HEIGHT_ATOL_M
 
@@ -62,7 +63,7 @@ RESULT_FIELDS = ("torques", "height_m", "feasible", "max_violation", "constraint
                  "history")
 HISTORY_KEYS = ("phase", "start", "generation", "evaluations", "best_height_m",
                 "generation_best_height_m", "max_violation", "best_penalised_m", "sigma",
-                "wall_s")
+                "allowance", "wall_s")
 
 
 def cli(*args, cwd, timeout=120):
@@ -134,7 +135,9 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
         assert all(hasattr(res, f) for f in RESULT_FIELDS)
         assert isinstance(res.torques, Poly6Torques)
         assert res.seed == 1 and res.wall_s > 0.0
-        assert math.isfinite(res.height_m) and res.height_m > 2.0
+        # With the benchmark's bounds these budgets end infeasible, reporting the least
+        # penalised vault, which can be one that straightens the pole at once (1.8 m).
+        assert math.isfinite(res.height_m) and res.height_m > (2.0 if easy else 1.5)
         assert res.stop_reason == "released"
         assert res.feasible == (res.max_violation <= 1e-3)
         assert tuple(res.history[0]) == HISTORY_KEYS
@@ -148,28 +151,35 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
 
 
 @pytest.mark.parametrize("bar_x_min_m, screen, restarted", [(5.0, 96, True), (-2.0, 240, False)])
-def test_a_screen_without_a_feasible_vault_restarts_closer_to_its_seed(
+def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         bar_x_min_m, screen, restarted, easy_job_file):
     # A bar window 5-9 m past the box admits no vault, and every vault misses it by
-    # more than its width: the screen has lost, so the open-loop search restarts from
-    # the seed at sigma0 / 3 (a new CMA-ES run: generation 1). With the easy window
-    # the screen finds a feasible vault and its run goes on.
+    # more than its width: the screen has lost, so the open-loop search starts again
+    # from the seed (a new CMA-ES run: generation 1, sigma0) with the seed's summed
+    # violation as its first allowance, shrinking from there. With the easy window
+    # the screen finds a feasible vault and its run goes on unrelaxed.
     job = load_job(easy_job_file).replace_settings(starts=1, screen_evaluations=screen,
                                                    evaluations=48)
     job = dataclasses.replace(job, bounds=dataclasses.replace(
         job.bounds, bar_x_min_m=bar_x_min_m, bar_x_max_m=bar_x_min_m + 4.0))
     res = optimize(job)
     screen_rows = [r for r in res.history if r["phase"] == "screen"]
-    first = next(r for r in res.history if r["phase"] == "cmaes")
-    assert screen_rows
+    cmaes_rows = [r for r in res.history if r["phase"] == "cmaes"]
+    first = cmaes_rows[0]
+    assert screen_rows and all(r["allowance"] == 0.0 for r in screen_rows)
     if restarted:
         assert not res.feasible and all(math.isnan(r["best_height_m"]) for r in screen_rows)
         assert first["generation"] == 1
-        assert first["sigma"] < 0.6 * screen_rows[-1]["sigma"]
-        assert first["sigma"] == pytest.approx(job.settings.sigma0 / 3.0, rel=0.3)
+        assert first["sigma"] == pytest.approx(job.settings.sigma0, rel=0.3)
+        allowances = [r["allowance"] for r in cmaes_rows]
+        assert allowances[0] > 1.0  # at least the bar window's miss
+        # Shrinking to zero once the run has used screen + evaluations / 2 (120 here).
+        positive = [a for a in allowances if a > 0.0]
+        assert np.all(np.diff(positive) < 0.0) and allowances[-1] == 0.0
     else:
         assert math.isfinite(screen_rows[-1]["best_height_m"])
         assert first["generation"] == screen_rows[-1]["generation"] + 1
+        assert all(r["allowance"] == 0.0 for r in cmaes_rows)
 
 
 # --- SIGKILL and resume ---------------------------------------------------------------

@@ -27,9 +27,15 @@ class _Normal:
         return self.rng.standard_normal(shape)
 
 
-def penalised(f: float, g, penalty: float) -> float:
-    """f + penalty × Σ max(g, 0): ranks feasible points by f, infeasible ones behind."""
-    return f + penalty * float(np.sum(np.maximum(np.asarray(g, dtype=float), 0.0)))
+def penalised(f: float, g, penalty: float, allowance: float = 0.0) -> float:
+    """f + penalty × max(Σ max(g, 0) − allowance, 0).
+
+    With no allowance: ranks feasible points by f, infeasible ones behind. An allowance
+    (the ε of ε-constrained methods) ranks every point whose summed violation is within
+    it by f alone.
+    """
+    violation = float(np.sum(np.maximum(np.asarray(g, dtype=float), 0.0)))
+    return f + penalty * max(violation - allowance, 0.0)
 
 
 class CMAES:

@@ -9,8 +9,12 @@
    `starts` > 1, phases 1–2 run from several seeds for `screen_evaluations` each and
    the best screened run continues for `evaluations` more. If no screen found a
    feasible vault and the best vault of its last generation misses a constraint by
-   its whole bound (the population lost the seed's vault), the search restarts from
-   that seed at sigma0 / 3 instead.
+   its whole bound, the population has lost the seed's vault: not vaulting at all
+   (a pole that straightens at once) keeps every torque and power bound, so a seed
+   far outside the bounds can rank below it. That start is then searched again with
+   a relaxed penalty (ε-constrained): summed violations up to the seed's own are
+   free at first, and the allowance shrinks to zero over the first half of the
+   budget, so real vaults stay ahead until they are pulled inside the bounds.
 3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
    gradients and the instant-by-instant constraints sampled row by row
    (`constraints.path_values`: smooth, where their maxima over time have kinks that
@@ -45,14 +49,16 @@ from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 # A screen that lost the seed's vault — no feasible vault, and the least penalised one
 # of its last generation misses a constraint by its whole bound or more (a vault that
-# never releases counts 1) — restarts from its seed with this × sigma0.
+# never releases counts 1) — is searched again from its seed with a relaxed penalty:
+# an allowance of the seed's summed violation, shrinking as (1 − k/K)² to zero at
+# K = screen_evaluations + this × evaluations (k: the run's evaluations).
 _LOST_VIOLATION = 1.0
-_FALLBACK_SIGMA = 1.0 / 3.0
+_RELAX_FRACTION = 0.5
 
 
 class CheckpointError(ValueError):
@@ -102,10 +108,14 @@ def _controls(job: Job, phase: str, x):
     return _basis(job).to_torques(x)
 
 
-def penalised(e: Evaluation, penalty_m: float) -> float:
-    """Objective for CMA-ES: −height + penalty × Σ max(g, 0) (m; lower is better)."""
+def penalised(e: Evaluation, penalty_m: float, allowance: float = 0.0) -> float:
+    """Objective for CMA-ES: −height + penalty × (Σ max(g, 0) − allowance)⁺ (m; lower is better)."""
     height = e.height_m if math.isfinite(e.height_m) else 0.0
-    return adapters.penalised(-height, list(e.g.values()), penalty_m)
+    return adapters.penalised(-height, list(e.g.values()), penalty_m, allowance)
+
+
+def summed_violation(e: Evaluation) -> float:
+    return float(sum(max(v, 0.0) for v in e.g.values()))
 
 
 # ---------------------------------------------------------------------------------------
@@ -166,6 +176,16 @@ class _Run:
     last_violation: float = math.inf  # of the last generation's least penalised vault
     best_feasible_x: np.ndarray | None = None
     best_feasible_h: float = -math.inf
+    # Relaxed penalty (a restart of a lost screen): allowance at the start, and the
+    # run's evaluation count at which it has shrunk to zero.
+    allowance0: float = 0.0
+    relax_evaluations: int = 0
+
+    def allowance(self) -> float:
+        k = self.es.evaluations
+        if k >= self.relax_evaluations:
+            return 0.0
+        return self.allowance0 * (1.0 - k / self.relax_evaluations) ** 2
 
 
 @dataclasses.dataclass
@@ -254,10 +274,12 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 state.phase = "seed" if state.start < s.starts else "cmaes"
                 state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
                 if state.run is not None and _lost(state.run):
-                    # At sigma0 a population can lose the seed's complete vault
-                    # altogether and settle on vaults that never reach the bar;
-                    # restart that screen's start closer.
-                    state.run = _new_run(job, state, "screen", fallback_from=state.run)
+                    # The population lost the seed's complete vault for vaults that
+                    # never reach the bar; search that start again, relaxed.
+                    start = evaluator("cmaes", [state.run.start_x])[0]
+                    state.evaluations += 1
+                    state.run = _new_run(job, state, "screen", fallback_from=state.run,
+                                         allowance=summed_violation(start))
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
             _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
@@ -283,19 +305,26 @@ def _budget(job: Job, phase: str) -> int:
             "cmaes": s.screen_evaluations + s.evaluations}[phase]
 
 
-def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None) -> _Run:
-    """A CMA-ES run for `phase`; fallback_from: restart that run's start, closer."""
+def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
+             allowance: float = 0.0) -> _Run:
+    """A CMA-ES run for `phase`; fallback_from: search that run's start again, relaxed
+    by `allowance` (summed violation) at first."""
     s = job.settings
     if phase == "seed":
-        x0, sigma = np.zeros(_SEED_DIM), s.seed_sigma0
+        x0 = np.zeros(_SEED_DIM)
     elif fallback_from is not None:
-        x0, sigma = fallback_from.start_x, _FALLBACK_SIGMA * s.sigma0
+        x0 = fallback_from.start_x
     else:
-        x0, sigma = _basis(job).from_torques(state.seed_torques), s.sigma0
+        x0 = _basis(job).from_torques(state.seed_torques)
+    sigma = s.seed_sigma0 if phase == "seed" else s.sigma0
     offset = 2 if fallback_from is not None else int(phase == "screen")
     es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + offset,
                         popsize=s.popsize, max_evaluations=_budget(job, phase))
-    return _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
+    run = _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
+    if fallback_from is not None:
+        run.allowance0 = allowance
+        run.relax_evaluations = round(s.screen_evaluations + _RELAX_FRACTION * s.evaluations)
+    return run
 
 
 def _lost(run: _Run) -> bool:
@@ -326,8 +355,10 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
     while not es.stop():
         xs = es.ask()
         evals = evaluator(basis_phase, xs)
-        fs = [penalised(e, s.penalty_m) for e in evals]
-        for x, e, f in zip(xs, evals, fs):
+        allowance = run.allowance()
+        fs = [penalised(e, s.penalty_m, allowance) for e in evals]
+        for x, e in zip(xs, evals):
+            f = penalised(e, s.penalty_m)  # the best point is judged unrelaxed
             if f < run.best_f:
                 run.best_f, run.best_x = f, np.array(x)
             if phase != "seed" and e.feasible and e.height_m > run.best_feasible_h:
@@ -348,6 +379,7 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
             "max_violation": evals[i_best].max_violation,
             "best_penalised_m": run.best_f,
             "sigma": es.sigma,
+            "allowance": allowance,
             "wall_s": time.perf_counter() - t_start,
         })
         _checkpoint(out_dir, state, t_start)
@@ -397,6 +429,7 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
         "max_violation": 0.0,
         "best_penalised_m": -state.best_feasible_h,
         "sigma": math.nan,
+        "allowance": 0.0,
         "wall_s": time.perf_counter() - t_start,
     })
     if progress is not None:
