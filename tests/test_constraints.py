@@ -6,6 +6,7 @@ it is normalised with.
 """
 
 import csv
+import dataclasses
 import json
 import os
 import subprocess
@@ -266,6 +267,35 @@ def test_hand_torque_constraint_matches_a_sample_by_sample_loop(seed):
         ratios.append(abs(tr["torque_hand_Nm"][k]) / bound)
     assert g_of(tr)["hand_torque"] == pytest.approx(max(ratios) - 1.0, rel=CONSTRAINT_RTOL,
                                                     abs=1e-15)
+
+
+def test_takeoff_energy_bound_is_off_unless_set():
+    tr = feasible_trajectory()
+    tr["energy_vaulter_J"] = np.full(N, 4000.0)
+    tr["energy_pole_J"] = np.full(N, 150.0)
+    assert "takeoff_energy" not in g_of(tr)
+    bounds = dataclasses.replace(DEFAULT_BOUNDS, takeoff_energy_excess_J=10.0)
+    g = evaluate(tr, pole_length_m=L, released=True, apex_x_m=APEX_X, bounds=bounds,
+                 energy_budget_J=4100.0)
+    # 4 150 J at t = 0 against 4 100 + 10 J: 40 J over, normalised by the budget.
+    assert g["takeoff_energy"] == pytest.approx(40.0 / 4100.0, rel=CONSTRAINT_RTOL)
+    assert max(v for k, v in g.items() if k != "takeoff_energy") <= 0.0
+    with pytest.raises(ValueError, match="energy_budget_J"):
+        evaluate(tr, pole_length_m=L, released=True, apex_x_m=APEX_X, bounds=bounds)
+
+
+def test_takeoff_energy_bound_charges_a_hand_torque_at_take_off():
+    # T1(0) bends the pole further at t = 0: energy the budget does not contain.
+    from mjvault.optimize.problem import evaluate as evaluate_vault
+    from mjvault.scenario import BENCHMARK
+    from mjvault.torques import Poly6Torques
+
+    bounds = dataclasses.replace(DEFAULT_BOUNDS, takeoff_energy_excess_J=0.0)
+    budget = BENCHMARK.total_energy_J
+    free = evaluate_vault(BENCHMARK, Poly6Torques(), bounds).g["takeoff_energy"]
+    assert abs(free) < 1e-9  # no tip moment: exactly the budget (DESIGN §5.2)
+    held = evaluate_vault(BENCHMARK, Poly6Torques(hand=(0, 0, 0, 0, 0, 0, 600.0)), bounds)
+    assert 20.0 < held.g["takeoff_energy"] * budget < 80.0  # tens of joules for free
 
 
 # --- the instant of maximum bend ------------------------------------------------------------

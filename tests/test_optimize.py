@@ -25,6 +25,7 @@ import pytest
 from tolerances import REPRODUCED_HEIGHT_ATOL_M
 
 import mjvault
+from mjvault.config import ConfigError
 from mjvault.optimize.job import load_job
 from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
 from mjvault.torques import Poly6Torques
@@ -155,7 +156,7 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         bar_x_min_m, screen, restarted, easy_job_file):
     # A bar window 5-9 m past the box admits no vault, and every vault misses it by
     # more than its width: the screen has lost, so the open-loop search starts again
-    # from the seed (a new CMA-ES run: generation 1, sigma0) with the seed's summed
+    # from the seed (a new CMA-ES run: generation 1, sigma0 / 3) with the seed's summed
     # violation as its first allowance, shrinking from there. With the easy window
     # the screen finds a feasible vault and its run goes on unrelaxed.
     job = load_job(easy_job_file).replace_settings(starts=1, screen_evaluations=screen,
@@ -170,7 +171,7 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
     if restarted:
         assert not res.feasible and all(math.isnan(r["best_height_m"]) for r in screen_rows)
         assert first["generation"] == 1
-        assert first["sigma"] == pytest.approx(job.settings.sigma0, rel=0.3)
+        assert first["sigma"] == pytest.approx(job.settings.sigma0 / 3.0, rel=0.3)
         allowances = [r["allowance"] for r in cmaes_rows]
         assert allowances[0] > 1.0  # at least the bar window's miss
         # Shrinking to zero once the run has used screen + evaluations / 2 (120 here).
@@ -384,6 +385,24 @@ def test_long_job_is_the_benchmark_with_a_larger_budget():
     assert long.scenario == bench.scenario and long.bounds == bench.bounds
     assert long.settings == dataclasses.replace(bench.settings, evaluations=60000)
     assert long.settings.evaluations > 6 * bench.settings.evaluations
+
+
+@pytest.mark.parametrize("line, expected", [
+    ("takeoff_energy_excess_J = 0.0", 0.0),
+    ("takeoff_energy_excess_J = 5", 5),
+    ("takeoff_energy_excess_J = false", None),
+    ("takeoff_energy_excess_J = -1.0", "bounds.takeoff_energy_excess_J: must be zero or more"),
+    ("shoulder_torque_Nm = false", "bounds.shoulder_torque_Nm: only the power and take-off"),
+])
+def test_takeoff_energy_bound_in_a_job_file(tmp_path, line, expected):
+    path = tmp_path / "job.toml"
+    path.write_text(f'[scenario]\nbase = "benchmark"\n\n[bounds]\n{line}\n', encoding="utf-8")
+    if isinstance(expected, str):
+        with pytest.raises(ConfigError, match=expected):
+            load_job(path)
+    else:
+        assert load_job(path).bounds.takeoff_energy_excess_J == expected
+    assert load_job(BENCHMARK_TOML).bounds.takeoff_energy_excess_J is None  # as in the thesis
 
 
 # --- the benchmark job itself -----------------------------------------------------------------

@@ -33,6 +33,10 @@ class Bounds:
     hip_max_rad: float = 2.6  # flexion
     bar_x_min_m: float = 0.0  # bar window past the box (IAAF rule 183)
     bar_x_max_m: float = 0.8
+    # Take-off energy above the scenario's budget (thesis eq. A.2) allowed, J. A hand
+    # torque at t = 0 bends the massless pole further at no cost: T1(0) = 600 N m adds
+    # 43 J to the benchmark's 4 106 J. Off (None) as in the thesis; 0 closes it.
+    takeoff_energy_excess_J: float | None = None
 
 
 # Scales for constraints whose bound is zero (so "normalised by the bound" needs one).
@@ -74,10 +78,14 @@ def hand_torque_bound(t, t_max_bend: float, t_release: float, bounds: Bounds):
 
 
 def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: float,
-             release_chord_fraction: float = 0.97, bounds: Bounds = Bounds()) -> dict[str, float]:
+             release_chord_fraction: float = 0.97, bounds: Bounds = Bounds(),
+             energy_budget_J: float | None = None) -> dict[str, float]:
     """Normalised constraint values g (≤ 0 satisfied) from trajectory columns.
 
     The instant-by-instant constraints are the maxima over the vault of `_instants`.
+    energy_budget_J: the scenario's take-off energy (thesis eq. A.2); with
+    `bounds.takeoff_energy_excess_J` set, the vault may not start with more than the
+    budget plus that (`takeoff_energy`, normalised by the budget).
     """
     tr = trajectory
     chord = np.asarray(tr["chord_m"])
@@ -92,6 +100,11 @@ def evaluate(trajectory, *, pole_length_m: float, released: bool, apex_x_m: floa
     g["bar_window_near"] = (bounds.bar_x_min_m - apex_x_m) / window
     g["bar_window_far"] = (apex_x_m - bounds.bar_x_max_m) / window
     g.update((name, float(np.max(values))) for name, values in at.items() if name not in g)
+    if bounds.takeoff_energy_excess_J is not None:
+        if energy_budget_J is None:
+            raise ValueError("the take-off energy bound needs energy_budget_J")
+        start = float(tr["energy_vaulter_J"][0] + tr["energy_pole_J"][0])
+        g["takeoff_energy"] = (start - energy_budget_J - bounds.takeoff_energy_excess_J) / energy_budget_J
     force = np.asarray(tr["pole_force_N"])
     g["pole_pushes"] = float(-np.min(force) / max(float(np.max(force)), 1.0))
     return {k: (v if math.isfinite(v) else 1e6) for k, v in g.items()}

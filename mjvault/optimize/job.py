@@ -23,7 +23,7 @@ from mjvault.optimize.constraints import Bounds
 from mjvault.scenario import BENCHMARK, Scenario
 
 SECTIONS = ("scenario", "optimizer", "bounds")
-_OPTIONAL_BOUNDS = ("shoulder_power_W", "hip_power_W", "hand_power_W")
+_OPTIONAL_BOUNDS = ("shoulder_power_W", "hip_power_W", "hand_power_W", "takeoff_energy_excess_J")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,7 +98,7 @@ def load_job(path) -> Job:
     for key, value in list(bounds_table.items()):
         if value is False:
             if key not in _OPTIONAL_BOUNDS:
-                raise ConfigError(f"bounds.{key}", "only power bounds can be switched off",
+                raise ConfigError(f"bounds.{key}", "only the power and take-off energy bounds can be switched off",
                                   path=path)
             bounds_table[key] = None
     bounds = _dataclass_from_table(Bounds, bounds_table, "bounds", path)
@@ -128,6 +128,8 @@ def _check_bounds(bounds: Bounds, path):
             raise ConfigError(f"bounds.{f.name}", f"must be a finite number, got {value!r}", path=path)
         if f.name.endswith(("_Nm", "_W")) and value <= 0:
             raise ConfigError(f"bounds.{f.name}", f"must be positive, got {value!r}", path=path)
+        if f.name.endswith("_J") and value < 0:
+            raise ConfigError(f"bounds.{f.name}", f"must be zero or more, got {value!r}", path=path)
     if bounds.shoulder_min_rad >= bounds.shoulder_max_rad:
         raise ConfigError("bounds.shoulder_min_rad", "must be below shoulder_max_rad", path=path)
     if bounds.hip_min_rad >= bounds.hip_max_rad:

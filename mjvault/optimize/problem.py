@@ -47,6 +47,7 @@ def evaluate(scenario: Scenario, controls: Controls,
         apex_x_m=res.apex_x_m,
         release_chord_fraction=scenario.release_chord_fraction,
         bounds=bounds,
+        energy_budget_J=scenario.total_energy_J,
     )
     path_g = None
     if path_samples is not None:

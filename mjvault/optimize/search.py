@@ -11,10 +11,11 @@
    feasible vault and the best vault of its last generation misses a constraint by
    its whole bound, the population has lost the seed's vault: not vaulting at all
    (a pole that straightens at once) keeps every torque and power bound, so a seed
-   far outside the bounds can rank below it. That start is then searched again with
-   a relaxed penalty (ε-constrained): summed violations up to the seed's own are
-   free at first, and the allowance shrinks to zero over the first half of the
-   budget, so real vaults stay ahead until they are pulled inside the bounds.
+   far outside the bounds can rank below it. That start is then searched again,
+   closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
+   up to the seed's own are free at first, and the allowance shrinks to zero over
+   the first half of the budget, so real vaults stay ahead until they are pulled
+   inside the bounds.
 3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
    gradients and the instant-by-instant constraints sampled row by row
    (`constraints.path_values`: smooth, where their maxima over time have kinks that
@@ -54,10 +55,12 @@ _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 # A screen that lost the seed's vault — no feasible vault, and the least penalised one
 # of its last generation misses a constraint by its whole bound or more (a vault that
-# never releases counts 1) — is searched again from its seed with a relaxed penalty:
-# an allowance of the seed's summed violation, shrinking as (1 − k/K)² to zero at
-# K = screen_evaluations + this × evaluations (k: the run's evaluations).
+# never releases counts 1) — is searched again from its seed, at _FALLBACK_SIGMA ×
+# sigma0, with a relaxed penalty: an allowance of the seed's summed violation,
+# shrinking as (1 − k/K)² to zero at K = screen_evaluations + _RELAX_FRACTION ×
+# evaluations (k: the run's evaluations).
 _LOST_VIOLATION = 1.0
+_FALLBACK_SIGMA = 1.0 / 3.0
 _RELAX_FRACTION = 0.5
 
 
@@ -317,6 +320,8 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
     else:
         x0 = _basis(job).from_torques(state.seed_torques)
     sigma = s.seed_sigma0 if phase == "seed" else s.sigma0
+    if fallback_from is not None:
+        sigma *= _FALLBACK_SIGMA
     offset = 2 if fallback_from is not None else int(phase == "screen")
     es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + offset,
                         popsize=s.popsize, max_evaluations=_budget(job, phase))
