@@ -376,7 +376,7 @@ def _run_optimize(args) -> int:
     except io.OutputError as exc:
         raise UsageError(f"--out: {exc}") from None
 
-    from mjvault.simulate import simulate
+    from mjvault.simulate import STEP_CHECK_HEIGHT_M, simulate, step_check
 
     def progress(line):
         print(line, file=sys.stderr, flush=True)
@@ -387,12 +387,17 @@ def _run_optimize(args) -> int:
     except CheckpointError as exc:
         raise UsageError(f"--resume: {exc}") from None
     vault = simulate(job.scenario, result.torques)
-    io.write_optimization(out_dir, job=job, result=result, vault=vault)
+    check = step_check(job.scenario, result.torques, vault)
+    io.write_optimization(out_dir, job=job, result=result, vault=vault, step_check=check)
     status = "feasible" if result.feasible else "INFEASIBLE"
+    verdict = "converged" if check.converged else (
+        f"NOT converged: criteria {STEP_CHECK_HEIGHT_M * 1e3:g} mm and 0.1 %")
     print(
         f"height          {result.height_m:.4f} m ({status}, max violation "
         f"{result.max_violation:.2e})\n"
         f"release         {vault.release_time_s:.4f} s, apex x {vault.apex_x_m:.4f} m\n"
+        f"step check      {check.height_change_m * 1e3:+.2f} mm at a quarter step, ledger "
+        f"residual {check.residual_fraction:.3%} ({verdict})\n"
         f"evaluations     {result.evaluations} in {result.wall_s:.1f} s (seed {result.seed})\n"
         f"wrote           {out_dir}/result.json, torques.json, trajectory.csv, history.csv"
     )

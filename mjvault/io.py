@@ -231,12 +231,15 @@ def _cell(value) -> str:
     return repr(float(value))
 
 
-def write_optimization(out_dir, *, job, result, vault: VaultResult):
+def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=None):
     """Write an optimisation run: result.json, torques.json, trajectory.csv, history.csv.
 
-    `result` is an `OptimizeResult`, `vault` the re-simulated optimum. All or nothing.
+    `result` is an `OptimizeResult`, `vault` the re-simulated optimum, `step_check` its
+    `simulate.StepCheck` (written as `step_check`, with `converged`). All or nothing.
     """
     record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault)
+    if step_check is not None:
+        record["step_check"] = {**dataclasses.asdict(step_check), "converged": step_check.converged}
     record.update({
         "height_m": result.height_m,
         "feasible": result.feasible,

@@ -192,6 +192,44 @@ def simulate(scenario: Scenario, controls: Controls) -> VaultResult:
     return _result(su, controls, np.array(rows_t), np.array(rows_q), np.array(rows_v), stop)
 
 
+# Criteria of a converged vault (issue #2): the height moves by less than 1 mm when the
+# step is quartered, and the energy ledger closes to 0.1 % of the initial energy.
+STEP_CHECK_HEIGHT_M = 1e-3
+STEP_CHECK_LEDGER_FRACTION = 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class StepCheck:
+    """The same vault at a quarter of the step: how far the result is from converged."""
+
+    timestep_s: float  # the step of the check (a quarter of the scenario's)
+    height_m: float  # at that step
+    height_change_m: float  # that height minus the height at the scenario's step
+    residual_fraction: float  # |ledger residual| / initial energy, at the scenario's step
+    fine_residual_fraction: float  # the same at the check's step
+
+    @property
+    def converged(self) -> bool:
+        return (abs(self.height_change_m) < STEP_CHECK_HEIGHT_M
+                and self.residual_fraction <= STEP_CHECK_LEDGER_FRACTION)
+
+
+def step_check(scenario: Scenario, controls: Controls, result: VaultResult | None = None) -> StepCheck:
+    """Simulate `controls` again at a quarter of the step and compare (issue #2's criteria).
+
+    result: the vault at the scenario's step, if already simulated.
+    """
+    coarse = result if result is not None else simulate(scenario, controls)
+    fine_scenario = scenario.replace(timestep_s=scenario.timestep_s / 4.0)
+    fine = simulate(fine_scenario, controls)
+
+    def fraction(r):
+        return abs(r.ledger.residual_J) / abs(r.ledger.initial_J)
+
+    return StepCheck(fine_scenario.timestep_s, fine.height_m, fine.height_m - coarse.height_m,
+                     fraction(coarse), fraction(fine))
+
+
 def _integrate(su: Setup, controls: Controls):
     sc = su.scenario
     m = su.model

@@ -360,6 +360,18 @@ def test_simulate_reproduces_the_optimum(easy_job_file, reference_run, tmp_path)
     assert sim["torques"] == opt["torques"]
 
 
+def test_optimum_carries_its_step_check(reference_run):
+    opt = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
+    check = opt["step_check"]
+    assert set(check) == {"timestep_s", "height_m", "height_change_m", "residual_fraction",
+                          "fine_residual_fraction", "converged"}
+    assert check["timestep_s"] == opt["scenario"]["timestep_s"] / 4
+    assert check["height_change_m"] == pytest.approx(check["height_m"] - opt["height_m"],
+                                                      abs=1e-12)
+    assert check["converged"] == (abs(check["height_change_m"]) < 1e-3
+                                  and check["residual_fraction"] <= 1e-3)
+
+
 # --- job files ---------------------------------------------------------------------------
 
 def test_power_unbounded_job_is_the_benchmark_without_power_bounds():

@@ -13,7 +13,14 @@ from tolerances import (
 
 from mjvault import kinematics
 from mjvault.scenario import BENCHMARK
-from mjvault.simulate import setup, simulate
+from mjvault.simulate import (
+    STEP_CHECK_HEIGHT_M,
+    STEP_CHECK_LEDGER_FRACTION,
+    StepCheck,
+    setup,
+    simulate,
+    step_check,
+)
 from mjvault.torques import ZERO, Poly6Torques
 
 SHORT = BENCHMARK.replace(max_time_s=0.6)
@@ -92,6 +99,30 @@ def test_height_converges_when_the_step_is_quartered():
     assert coarse.stop_reason == fine.stop_reason
     assert abs(coarse.height_m - fine.height_m) < STEP_CONVERGENCE_M
     assert abs(coarse.release_time_s - fine.release_time_s) < 1e-3
+
+
+def test_step_check_is_the_vault_again_at_a_quarter_step():
+    torques = driven_torques(5)
+    coarse = simulate(BENCHMARK, torques)
+    fine = simulate(BENCHMARK.replace(timestep_s=BENCHMARK.timestep_s / 4), torques)
+    check = step_check(BENCHMARK, torques)
+    assert check == step_check(BENCHMARK, torques, coarse)
+    assert check.timestep_s == BENCHMARK.timestep_s / 4
+    assert check.height_m == fine.height_m
+    assert check.height_change_m == fine.height_m - coarse.height_m
+    assert check.residual_fraction == abs(coarse.ledger.residual_J) / coarse.ledger.initial_J
+    assert check.fine_residual_fraction == abs(fine.ledger.residual_J) / fine.ledger.initial_J
+    assert check.converged  # this moderate vault meets both criteria (test above)
+    # The criteria are issue #2's, the same as the tests' own.
+    assert STEP_CHECK_HEIGHT_M == STEP_CONVERGENCE_M and STEP_CHECK_LEDGER_FRACTION == LEDGER_RTOL
+
+
+@pytest.mark.parametrize("change_m, residual, converged", [
+    (0.9e-3, 1e-3, True), (-0.9e-3, 0.0, True), (1.1e-3, 0.0, False), (-1.1e-3, 0.0, False),
+    (0.0, 1.1e-3, False),
+])
+def test_step_check_verdict(change_m, residual, converged):
+    assert StepCheck(0.0025, 7.0, change_m, residual, 0.0).converged is converged
 
 
 def test_same_inputs_identical_outputs():
