@@ -15,7 +15,10 @@ a contended virtual machine that can read well below the idle figure). The machi
 load average is printed: wall times on a shared machine are only comparable at a
 load ≲ workers. For
 the guesses, "start m" and "start g" are the height and the largest normalised
-constraint violation of the scaled guess itself.
+constraint violation of the scaled guess itself. "dt/4 mm" and "ledger%" are each
+optimum's step check (mjvault.simulate.step_check, outside the timing): the change of
+its height when the step is quartered and its energy-ledger residual over the initial
+energy, against the criteria 1 mm and 0.1 %.
 
     python benchmarks/bench_optimize.py [--seeds 10] [--guesses 10] [--workers 2] [--json FILE]
 """
@@ -42,6 +45,7 @@ from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.job import Job, load_job
 from mjvault.optimize.problem import evaluate
 from mjvault.optimize.search import optimize
+from mjvault.simulate import STEP_CHECK_HEIGHT_M, STEP_CHECK_LEDGER_FRACTION, step_check
 from mjvault.torques import Poly6Torques
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -64,6 +68,9 @@ class Run:
     wall_to_1pct_s: float | None
     start_height_m: float | None = None  # the initial guess's own vault (guesses only)
     start_max_violation: float | None = None
+    # The optimum again at a quarter step (simulate.step_check), outside the timing.
+    step_change_mm: float | None = None
+    ledger_residual_pct: float | None = None
 
 
 def _cpu_s() -> float:
@@ -89,10 +96,12 @@ def _run(label, job: Job, initial_torques=None, start=None) -> tuple[Run, object
     res = optimize(job, initial_torques=initial_torques)
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
     evals_1, wall_1 = _near_final(res)
+    check = step_check(job.scenario, res.torques)
     run = Run(label, job.settings.seed, res.feasible, res.height_m, res.release_time_s,
               res.apex_x_m, res.evaluations, wall, cpu, evals_1, wall_1,
               None if start is None else start.height_m,
-              None if start is None else start.max_violation)
+              None if start is None else start.max_violation,
+              1e3 * check.height_change_m, 100.0 * check.residual_fraction)
     return run, res
 
 
@@ -159,6 +168,9 @@ def summary(runs: list[Run]) -> dict:
             statistics.fmean(r.evaluations_to_1pct for r in near) if near else math.nan)
         out["wall_to_1pct_s_mean"] = (
             statistics.fmean(r.wall_to_1pct_s for r in near) if near else math.nan)
+        out["step_converged"] = sum(
+            abs(r.step_change_mm) < 1e3 * STEP_CHECK_HEIGHT_M
+            and r.ledger_residual_pct <= 100.0 * STEP_CHECK_LEDGER_FRACTION for r in ok)
     return out
 
 
@@ -172,13 +184,14 @@ def print_table(title, runs):
     print(title)
     print(f"{'run':>10s} {'feas':>5s} {'height m':>9s} {'release s':>9s} {'apex x m':>8s} "
           f"{'evals':>6s} {'wall s':>7s} {'cpu s':>7s} {'evals→1%':>8s} {'wall→1%':>8s} "
-          f"{'start m':>8s} {'start g':>7s}")
+          f"{'start m':>8s} {'start g':>7s} {'dt/4 mm':>7s} {'ledger%':>7s}")
     for r in runs:
         print(f"{r.label:>10s} {'yes' if r.feasible else 'NO':>5s} {r.height_m:9.4f} "
               f"{r.release_time_s:9.4f} {r.apex_x_m:8.4f} {r.evaluations:6d} {r.wall_s:7.1f} "
               f"{r.cpu_s:7.1f} {_fmt(r.evaluations_to_1pct, '8d')} "
               f"{_fmt(r.wall_to_1pct_s, '8.1f')} {_fmt(r.start_height_m, '8.3f')} "
-              f"{_fmt(r.start_max_violation, '7.3f')}")
+              f"{_fmt(r.start_max_violation, '7.3f')} {_fmt(r.step_change_mm, '+7.2f')} "
+              f"{_fmt(r.ledger_residual_pct, '7.3f')}")
 
 
 def summary_line(name, s):
@@ -189,7 +202,8 @@ def summary_line(name, s):
             f"{100 * s['spread']:.2f} %, {s['evaluations_mean']:.0f} evaluations and "
             f"{s['wall_s_mean']:.1f} s wall ({s['cpu_s_mean']:.1f} s CPU) per run, within 1 % "
             f"after {s['evaluations_to_1pct_mean']:.0f} evaluations / "
-            f"{s['wall_to_1pct_s_mean']:.1f} s")
+            f"{s['wall_to_1pct_s_mean']:.1f} s; {s['step_converged']} of {s['feasible']} "
+            f"feasible optima converged at their step (1 mm, 0.1 %)")
 
 
 def main():
