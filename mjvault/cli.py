@@ -335,19 +335,33 @@ def _run_simulate(args) -> int:
     except io.OutputError as exc:
         raise UsageError(f"--out: {exc}") from None
 
-    from mjvault.simulate import simulate
+    from mjvault.simulate import simulate, step_check
 
     result = simulate(scenario, torques)
-    paths = io.write_simulation(out_dir, scenario=scenario, torques=torques, result=result)
+    check = step_check(scenario, torques, result)
+    paths = io.write_simulation(out_dir, scenario=scenario, torques=torques, result=result,
+                                step_check=check)
     ledger = result.ledger
     print(
         f"height          {result.height_m:.4f} m (apex x {result.apex_x_m:.4f} m)\n"
         f"release         {result.release_time_s:.4f} s, stop reason: {result.stop_reason}\n"
         f"energy          initial {ledger.initial_J:.2f} J, residual {ledger.residual_J:.3g} J\n"
+        f"{_step_line(check)}\n"
         f"wrote           {', '.join(str(p) for p in paths)}"
     )
     _after_run(args, out_dir)
     return 0
+
+
+def _step_line(check) -> str:
+    """The summary line of a `simulate.StepCheck`."""
+    from mjvault.simulate import STEP_CHECK_HEIGHT_M, STEP_CHECK_LEDGER_FRACTION
+
+    verdict = "converged" if check.converged else (
+        f"NOT converged: criteria {STEP_CHECK_HEIGHT_M * 1e3:g} mm and "
+        f"{STEP_CHECK_LEDGER_FRACTION:.1%}")
+    return (f"step check      {check.height_change_m * 1e3:+.2f} mm at a quarter step, ledger "
+            f"residual {check.residual_fraction:.3%} ({verdict})")
 
 
 def _load_job(path):
@@ -376,7 +390,7 @@ def _run_optimize(args) -> int:
     except io.OutputError as exc:
         raise UsageError(f"--out: {exc}") from None
 
-    from mjvault.simulate import STEP_CHECK_HEIGHT_M, simulate, step_check
+    from mjvault.simulate import simulate, step_check
 
     def progress(line):
         print(line, file=sys.stderr, flush=True)
@@ -390,14 +404,11 @@ def _run_optimize(args) -> int:
     check = step_check(job.scenario, result.torques, vault)
     io.write_optimization(out_dir, job=job, result=result, vault=vault, step_check=check)
     status = "feasible" if result.feasible else "INFEASIBLE"
-    verdict = "converged" if check.converged else (
-        f"NOT converged: criteria {STEP_CHECK_HEIGHT_M * 1e3:g} mm and 0.1 %")
     print(
         f"height          {result.height_m:.4f} m ({status}, max violation "
         f"{result.max_violation:.2e})\n"
         f"release         {vault.release_time_s:.4f} s, apex x {vault.apex_x_m:.4f} m\n"
-        f"step check      {check.height_change_m * 1e3:+.2f} mm at a quarter step, ledger "
-        f"residual {check.residual_fraction:.3%} ({verdict})\n"
+        f"{_step_line(check)}\n"
         f"evaluations     {result.evaluations} in {result.wall_s:.1f} s (seed {result.seed})\n"
         f"wrote           {out_dir}/result.json, torques.json, trajectory.csv, history.csv"
     )

@@ -121,20 +121,28 @@ def trajectory_csv(trajectory: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_simulation(out_dir, *, scenario: Scenario, torques: Poly6Torques, result: VaultResult):
+def write_simulation(out_dir, *, scenario: Scenario, torques: Poly6Torques, result: VaultResult,
+                     step_check=None):
     """Write `trajectory.csv` and `result.json` of one vault into `out_dir`.
 
-    Returns the paths written (trajectory, result). Either both files are replaced
-    or, on any error, neither is left behind.
+    step_check: the vault's `simulate.StepCheck`, written as `step_check`. Returns the
+    paths written (trajectory, result). Either both files are replaced or, on any
+    error, neither is left behind.
     """
     out_dir = prepare_out_dir(out_dir)
+    record = simulation_record(scenario=scenario, torques=torques, result=result)
+    if step_check is not None:
+        record["step_check"] = step_check_record(step_check)
     files = {
         TRAJECTORY_FILE: trajectory_csv(result.trajectory),
-        RESULT_FILE: dumps_json(
-            simulation_record(scenario=scenario, torques=torques, result=result)
-        ),
+        RESULT_FILE: dumps_json(record),
     }
     return write_files_atomically(out_dir, files)
+
+
+def step_check_record(check) -> dict:
+    """A `simulate.StepCheck` as written into result.json (with its verdict)."""
+    return {**dataclasses.asdict(check), "converged": check.converged}
 
 
 def write_files_atomically(out_dir, files: dict[str, str]) -> tuple[Path, ...]:
@@ -239,7 +247,7 @@ def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=N
     """
     record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault)
     if step_check is not None:
-        record["step_check"] = {**dataclasses.asdict(step_check), "converged": step_check.converged}
+        record["step_check"] = step_check_record(step_check)
     record.update({
         "height_m": result.height_m,
         "feasible": result.feasible,

@@ -289,8 +289,16 @@ def fake_simulate(monkeypatch):
         calls.append((scenario, torques))
         return fake_result()
 
+    import mjvault.simulate as real
+
+    def step_check(scenario, torques, result=None):
+        return real.StepCheck(scenario.timestep_s / 4, 6.5004, 4e-4, 2e-4, 1e-5)
+
     module = types.ModuleType("mjvault.simulate")
     module.simulate = simulate
+    module.step_check = step_check
+    module.STEP_CHECK_HEIGHT_M = real.STEP_CHECK_HEIGHT_M
+    module.STEP_CHECK_LEDGER_FRACTION = real.STEP_CHECK_LEDGER_FRACTION
     monkeypatch.setitem(sys.modules, "mjvault.simulate", module)
     monkeypatch.setattr(mjvault, "simulate", module, raising=False)
     return calls
@@ -302,6 +310,7 @@ def test_simulate_writes_the_run(tmp_path, torques_file, fake_simulate, capsys):
     assert cli.main(["simulate", str(job), "--torques", str(torques_file), "--out", str(out)]) == 0
     stdout = capsys.readouterr().out
     assert "6.5000 m" in stdout and "released" in stdout and "residual" in stdout
+    assert "step check      +0.40 mm at a quarter step, ledger residual 0.020% (converged)" in stdout
     ((scenario, torques),) = fake_simulate
     assert scenario == BENCHMARK and torques == Poly6Torques()
     assert sorted(p.name for p in out.iterdir()) == ["result.json", "trajectory.csv"]
@@ -314,6 +323,9 @@ def test_simulate_writes_the_run(tmp_path, torques_file, fake_simulate, capsys):
     assert record["scenario"]["pole_stiffness_Nm2"] == 2522.0
     assert record["torques"] == zero_torques_dict()
     assert set(record["versions"]) == {"mjvault", "mujoco", "numpy", "scipy", "python"}
+    assert record["step_check"] == {"timestep_s": 0.0025, "height_m": 6.5004,
+                                    "height_change_m": 4e-4, "residual_fraction": 2e-4,
+                                    "fine_residual_fraction": 1e-5, "converged": True}
 
     with open(out / "trajectory.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
@@ -362,8 +374,12 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
 def test_bad_trajectory_is_an_unexpected_error(tmp_path, torques_file, monkeypatch, capsys):
     broken = fake_result()
     del broken.trajectory["feet_z_m"]
+    import mjvault.simulate as real
+
     module = types.ModuleType("mjvault.simulate")
     module.simulate = lambda scenario, torques: broken
+    module.step_check = lambda scenario, torques, result=None: real.StepCheck(
+        0.0025, 6.5, 0.0, 0.0, 0.0)
     monkeypatch.setitem(sys.modules, "mjvault.simulate", module)
     monkeypatch.delenv("MJVAULT_DEBUG", raising=False)
     out = tmp_path / "out"
@@ -402,8 +418,12 @@ def test_simulate_benchmark_end_to_end(tmp_path):
         "scenario",
         "torques",
         "versions",
+        "step_check",
     ):
         assert key in record, key
+    assert "step check" in proc.stdout
+    assert record["step_check"]["timestep_s"] == 0.0025
+    assert isinstance(record["step_check"]["converged"], bool)
     assert set(record["energy"]) >= {
         "initial_J",
         "vaulter_final_J",
