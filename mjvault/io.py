@@ -98,12 +98,19 @@ def versions() -> dict:
     }
 
 
-def simulation_record(*, scenario: Scenario, torques: Poly6Torques, result: VaultResult) -> dict:
-    """The content of `result.json` (before NaN → null)."""
+def simulation_record(*, scenario: Scenario, torques: Poly6Torques, result: VaultResult,
+                      step_check=None) -> dict:
+    """The content of `result.json` (before NaN → null).
+
+    step_check: the vault's `simulate.StepCheck`, written as `step_check` with its
+    verdict `converged`.
+    """
     record = result.summary()
     record["scenario"] = dataclasses.asdict(scenario)
     record["torques"] = torques.to_json_dict()
     record["versions"] = versions()
+    if step_check is not None:
+        record["step_check"] = {**dataclasses.asdict(step_check), "converged": step_check.converged}
     return record
 
 
@@ -130,19 +137,13 @@ def write_simulation(out_dir, *, scenario: Scenario, torques: Poly6Torques, resu
     error, neither is left behind.
     """
     out_dir = prepare_out_dir(out_dir)
-    record = simulation_record(scenario=scenario, torques=torques, result=result)
-    if step_check is not None:
-        record["step_check"] = step_check_record(step_check)
+    record = simulation_record(scenario=scenario, torques=torques, result=result,
+                               step_check=step_check)
     files = {
         TRAJECTORY_FILE: trajectory_csv(result.trajectory),
         RESULT_FILE: dumps_json(record),
     }
     return write_files_atomically(out_dir, files)
-
-
-def step_check_record(check) -> dict:
-    """A `simulate.StepCheck` as written into result.json (with its verdict)."""
-    return {**dataclasses.asdict(check), "converged": check.converged}
 
 
 def write_files_atomically(out_dir, files: dict[str, str]) -> tuple[Path, ...]:
@@ -245,9 +246,8 @@ def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=N
     `result` is an `OptimizeResult`, `vault` the re-simulated optimum, `step_check` its
     `simulate.StepCheck` (written as `step_check`, with `converged`). All or nothing.
     """
-    record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault)
-    if step_check is not None:
-        record["step_check"] = step_check_record(step_check)
+    record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault,
+                               step_check=step_check)
     record.update({
         "height_m": result.height_m,
         "feasible": result.feasible,

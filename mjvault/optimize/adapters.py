@@ -27,6 +27,11 @@ class _Normal:
         return self.rng.standard_normal(shape)
 
 
+def summed_violation(g) -> float:
+    """Σ max(g, 0): how far outside the constraints g ≤ 0 a point is, all counted."""
+    return float(np.sum(np.maximum(np.asarray(g, dtype=float), 0.0)))
+
+
 def penalised(f: float, g, penalty: float, allowance: float = 0.0) -> float:
     """f + penalty × max(Σ max(g, 0) − allowance, 0).
 
@@ -34,8 +39,7 @@ def penalised(f: float, g, penalty: float, allowance: float = 0.0) -> float:
     (the ε of ε-constrained methods) ranks every point whose summed violation is within
     it by f alone.
     """
-    violation = float(np.sum(np.maximum(np.asarray(g, dtype=float), 0.0)))
-    return f + penalty * max(violation - allowance, 0.0)
+    return f + penalty * max(summed_violation(g) - allowance, 0.0)
 
 
 class CMAES:

@@ -117,9 +117,6 @@ def penalised(e: Evaluation, penalty_m: float, allowance: float = 0.0) -> float:
     return adapters.penalised(-height, list(e.g.values()), penalty_m, allowance)
 
 
-def summed_violation(e: Evaluation) -> float:
-    return float(sum(max(v, 0.0) for v in e.g.values()))
-
 
 # ---------------------------------------------------------------------------------------
 # Evaluation, in-process or in workers.
@@ -282,7 +279,7 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                     start = evaluator("cmaes", [state.run.start_x])[0]
                     state.evaluations += 1
                     state.run = _new_run(job, state, "screen", fallback_from=state.run,
-                                         allowance=summed_violation(start))
+                                         allowance=adapters.summed_violation(list(start.g.values())))
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
             _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
