@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 from tolerances import CMAES_PENALISED_ATOL, CMAES_PENALISED_X_ATOL, SLSQP_OPTIMUM_ATOL
 
-from mjvault.optimize.adapters import CMAES, penalised, slsqp_polish
+from mjvault.optimize.adapters import (
+    CMAES,
+    RESTORE_CANDIDATES,
+    RESTORE_MARGIN,
+    penalised,
+    restore_feasibility,
+    slsqp_polish,
+)
 
 X_2D = np.array([1.5, 0.5])
 C_5D = np.array([3.0, 2.0, 1.0, 0.0, -1.0])
@@ -236,3 +243,71 @@ def test_slsqp_polish_judges_points_by_the_violation_batch_names():
     assert authoritative(res.x) <= 1e-9
     assert res.x[0] <= 0.5 + 1e-9
     assert res.f > 0.5 + SLSQP_OPTIMUM_ATOL  # the g-only optimum (1.5, 0.5) is excluded
+
+
+# --- feasibility restoration and polish rounds -------------------------------------------
+# Disc: minimise (x − 2)² + (y − 1)² subject to x² + y² ≤ 1; the optimum is (2, 1)/√5 on
+# the circle, f* = (√5 − 1)². Its constraint is curved, so SLSQP's iterates land outside.
+
+F_DISC = (np.sqrt(5.0) - 1.0) ** 2
+
+
+def g_disc(x):
+    return np.array([x[0] ** 2 + x[1] ** 2 - 1.0])
+
+
+def disc_batch(points):
+    return [(f_2d(p), g_disc(p)) for p in points]
+
+
+def test_restoration_projects_onto_a_curved_constraint():
+    start = np.array([0.75, 0.7])  # g = +0.0525
+    x, f, violation = restore_feasibility(disc_batch, start, feasibility_tol=0.0)
+    assert violation <= 0.0 and f == f_2d(x)
+    # The smallest step in the max-norm moves both coordinates alike (the gradient has
+    # no zero component), to the margin inside the linearised constraint. The disc is
+    # convex, so each linear step falls a little short of it: the first lands just
+    # outside, the second just inside the margin.
+    step = x - start
+    assert step[0] == pytest.approx(step[1], rel=1e-9) and step[0] < 0.0
+    assert -RESTORE_MARGIN <= g_disc(x)[0] < -0.99 * RESTORE_MARGIN
+
+
+def test_restoration_ignores_constraints_without_a_gradient():
+    # A 0/1 indicator at 0 cannot be moved `margin` inside; it must not block the step.
+    def batch(points):
+        return [(f_2d(p), np.r_[g_disc(p), 0.0]) for p in points]
+
+    found = restore_feasibility(batch, np.array([0.75, 0.7]), feasibility_tol=0.0)
+    assert found is not None and g_disc(found[0])[0] < 0.0
+
+
+def test_restoration_gives_up_on_incompatible_constraints():
+    def batch(points):
+        return [(f_2d(p), np.array([p[0] - 0.5, 0.6 - p[0]])) for p in points]
+
+    assert restore_feasibility(batch, np.array([0.55, 0.0]), feasibility_tol=1e-3) is None
+
+
+def test_polish_rounds_recover_what_slsqp_leaves_outside_the_constraints():
+    # Three SLSQP iterations from (0.6, 0.3) visit only infeasible points beyond the
+    # start's neighbourhood: one run keeps (a neighbour of) the start. Restoring the best of them and
+    # starting again reaches the optimum.
+    single = slsqp_polish(disc_batch, [0.6, 0.3], maxiter=3, feasibility_tol=1e-9)
+    assert single.f > f_2d([0.6, 0.3]) - 1e-3 > F_DISC + 0.9
+    rounds = slsqp_polish(disc_batch, [0.6, 0.3], maxiter=3, feasibility_tol=1e-9, rounds=20,
+                          candidates=RESTORE_CANDIDATES)
+    assert rounds.restored >= 1 and rounds.rounds > 1
+    assert g_disc(rounds.x)[0] <= 1e-9
+    assert rounds.f == pytest.approx(F_DISC, abs=SLSQP_OPTIMUM_ATOL)
+    np.testing.assert_allclose(rounds.x, np.array([2.0, 1.0]) / np.sqrt(5.0), atol=1e-4)
+
+
+@pytest.mark.parametrize("budget", [1, 7, 30])
+def test_polish_stays_within_its_evaluation_budget(budget):
+    batch = Recorder(f_2d, g_disc)
+    res = slsqp_polish(batch, [0.6, 0.3], maxiter=3, feasibility_tol=1e-9, rounds=20,
+                       candidates=RESTORE_CANDIDATES, max_evaluations=budget)
+    assert res.visited == len(batch.points) <= budget
+    assert g_disc(res.x)[0] <= 1e-9 and res.f <= f_2d([0.6, 0.3])
+    batch.assert_no_repeats()

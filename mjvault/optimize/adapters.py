@@ -84,15 +84,127 @@ class CMAES:
         return float(self.es.sigma)
 
 
+# Feasibility restoration (restore_feasibility): the step aims this far inside each
+# linearised constraint, so the curvature a step of ~1e-4 meets (the vault's power
+# constraints: ~2 500 per unit²) does not carry it back out; only constraints within
+# RESTORE_NEAR of their bound, and with a gradient (a 0/1 indicator has none), count.
+RESTORE_MARGIN = 2e-4
+RESTORE_NEAR = 0.05
+RESTORE_ITERATIONS = 3
+# Polish rounds: visited points at most this far outside the constraints are handed
+# to restoration, the highest first, up to RESTORE_CANDIDATES distinct ones per round.
+RESTORE_VIOLATION = 0.05
+RESTORE_CANDIDATES = 3
+_DISTINCT = 1e-3  # candidates closer than this in every coordinate count as one
+
+
 @dataclasses.dataclass(frozen=True)
 class PolishResult:
     x: np.ndarray  # best feasible point visited (the start if none is better)
     f: float
     visited: int  # distinct points evaluated
+    rounds: int = 1  # SLSQP runs
+    restored: int = 0  # improvements that came from feasibility restoration
+
+
+class _Exhausted(Exception):
+    """The evaluation budget would be exceeded by the next batch."""
+
+
+class _Cache:
+    """Every point evaluated once: point → (f, g, violation); optional budget."""
+
+    def __init__(self, batch, max_evaluations: int | None):
+        self.batch = batch
+        self.max_evaluations = max_evaluations
+        self.values: dict[bytes, tuple[float, np.ndarray, float]] = {}
+        self.order: list[bytes] = []
+
+    def get(self, points):
+        todo = []
+        for p in points:
+            if p.tobytes() not in self.values and all(p.tobytes() != q.tobytes() for q in todo):
+                todo.append(p)
+        if self.max_evaluations is not None and len(self.values) + len(todo) > self.max_evaluations:
+            raise _Exhausted
+        for p, value in zip(todo, self.batch(todo) if todo else ()):
+            f, g = float(value[0]), np.asarray(value[1], dtype=float)
+            violation = float(value[2]) if len(value) > 2 else float(np.max(g, initial=-math.inf))
+            self.values[p.tobytes()] = (f, g, violation)
+            self.order.append(p.tobytes())
+        return [self.values[p.tobytes()] for p in points]
+
+    def around(self, x, fd_step):
+        """x and its forward-difference neighbours."""
+        x = np.asarray(x, dtype=float)
+        return self.get([x] + [x + fd_step * e for e in np.eye(len(x))])
+
+
+def _slsqp(cache: _Cache, x0, maxiter: int, fd_step: float):
+    def fun(x):
+        return cache.get([np.asarray(x, dtype=float)])[0][0]
+
+    def jac(x):
+        vals = cache.around(x, fd_step)
+        return np.array([(v[0] - vals[0][0]) / fd_step for v in vals[1:]])
+
+    def cons(x):
+        return -cache.get([np.asarray(x, dtype=float)])[0][1]
+
+    def cons_jac(x):
+        vals = cache.around(x, fd_step)
+        return -np.array([(v[1] - vals[0][1]) / fd_step for v in vals[1:]]).T
+
+    try:
+        scipy.optimize.minimize(
+            fun, x0, jac=jac, method="SLSQP",
+            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+            options={"maxiter": maxiter, "ftol": 1e-9},
+        )
+    except _Exhausted:
+        pass
+
+
+def restore_feasibility(batch, x, *, feasibility_tol: float, iterations: int = RESTORE_ITERATIONS,
+                        fd_step: float = FD_STEP, margin: float = RESTORE_MARGIN,
+                        near: float = RESTORE_NEAR, _cache: _Cache | None = None):
+    """A feasible point next to a slightly infeasible x, or None.
+
+    Gauss–Newton projection: g is linearised by forward differences and the smallest
+    step in the max-norm that puts every linearised constraint `margin` inside its
+    bound is a linear program (HiGHS); repeated up to `iterations` times. Only
+    constraints within `near` of their bound and with a non-zero gradient enter it.
+    batch as in `slsqp_polish`. Returns (x, f, violation) of the first point whose
+    violation is ≤ feasibility_tol.
+    """
+    cache = _cache if _cache is not None else _Cache(batch, None)
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    for _ in range(iterations):
+        vals = cache.around(x, fd_step)
+        f0, g0, violation = vals[0]
+        if violation <= feasibility_tol:
+            return x, f0, violation
+        jac = np.array([(v[1] - g0) / fd_step for v in vals[1:]]).T  # (m, n)
+        rows = (g0 > -near) & (np.abs(jac).max(axis=1) > 0.0)
+        if not rows.any():
+            return None
+        # Variables (d, t): minimise t subject to J d ≤ −margin − g and |d_i| ≤ t.
+        a_ub = np.vstack([np.c_[jac[rows], np.zeros(int(rows.sum()))],
+                          np.c_[np.eye(n), -np.ones(n)], np.c_[-np.eye(n), -np.ones(n)]])
+        b_ub = np.r_[-margin - g0[rows], np.zeros(2 * n)]
+        lp = scipy.optimize.linprog(np.r_[np.zeros(n), 1.0], A_ub=a_ub, b_ub=b_ub,
+                                    bounds=[(None, None)] * n + [(0.0, None)], method="highs")
+        if lp.status != 0:  # the linearised constraints have no common point
+            return None
+        x = x + lp.x[:n]
+    f0, _, violation = cache.get([x])[0]
+    return (x, f0, violation) if violation <= feasibility_tol else None
 
 
 def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
-                 fd_step: float = FD_STEP) -> PolishResult:
+                 fd_step: float = FD_STEP, rounds: int = 1, candidates: int = 0,
+                 max_evaluations: int | None = None, round_gain: float = 0.0) -> PolishResult:
     """Minimise f subject to g ≤ 0 with SLSQP from a feasible x0.
 
     batch(points) → [(f, g), ...] or [(f, g, violation), ...]. Gradients by forward
@@ -101,49 +213,48 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
     violation ≤ feasibility_tol is returned (x0 itself when nothing visited is better).
     The violation is max g unless batch names its own (e.g. the problem's authoritative
     check, when g is a smoothed stand-in for it).
+
+    On a problem whose feasible set is thin, SLSQP climbs far but its line search gives
+    up outside the constraints. With candidates > 0, the highest visited points within
+    RESTORE_VIOLATION of feasible (up to `candidates` distinct ones) are then brought
+    inside by `restore_feasibility`; while a round improves the best feasible f by more
+    than `round_gain`, SLSQP starts again from it (at most `rounds` SLSQP runs). max_evaluations caps the
+    distinct points evaluated (SLSQP stops before a batch would pass it).
     """
     x0 = np.asarray(x0, dtype=float)
-    n = len(x0)
-    cache: dict[bytes, tuple[float, np.ndarray, float]] = {}
-
-    def get(points):
-        todo = []
-        for p in points:
-            if p.tobytes() not in cache and all(p.tobytes() != q.tobytes() for q in todo):
-                todo.append(p)
-        for p, value in zip(todo, batch(todo) if todo else ()):
-            f, g = float(value[0]), np.asarray(value[1], dtype=float)
-            violation = float(value[2]) if len(value) > 2 else float(np.max(g, initial=-math.inf))
-            cache[p.tobytes()] = (f, g, violation)
-        return [cache[p.tobytes()] for p in points]
-
-    def around(x):
-        x = np.asarray(x, dtype=float)
-        return get([x] + [x + fd_step * e for e in np.eye(n)])
-
-    def fun(x):
-        return get([np.asarray(x, dtype=float)])[0][0]
-
-    def jac(x):
-        vals = around(x)
-        return np.array([(v[0] - vals[0][0]) / fd_step for v in vals[1:]])
-
-    def cons(x):
-        return -get([np.asarray(x, dtype=float)])[0][1]
-
-    def cons_jac(x):
-        vals = around(x)
-        return -np.array([(v[1] - vals[0][1]) / fd_step for v in vals[1:]]).T
-
-    f0 = fun(x0)
-    if maxiter > 0:
-        scipy.optimize.minimize(
-            fun, x0, jac=jac, method="SLSQP",
-            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-            options={"maxiter": maxiter, "ftol": 1e-9},
-        )
-    best_x, best_f = x0, f0
-    for key, (f, _, violation) in cache.items():
-        if violation <= feasibility_tol and f < best_f:
-            best_x, best_f = np.frombuffer(key, dtype=float).copy(), f
-    return PolishResult(best_x, best_f, len(cache))
+    cache = _Cache(batch, max_evaluations)
+    best_f = cache.get([x0])[0][0]
+    best_x, restored, runs = x0, 0, 0
+    for _ in range(rounds if maxiter > 0 else 0):
+        seen = len(cache.order)
+        round_start_f = best_f
+        runs += 1
+        _slsqp(cache, best_x, maxiter, fd_step)
+        for key in cache.order[seen:]:
+            f, _, violation = cache.values[key]
+            if violation <= feasibility_tol and f < best_f:
+                best_x, best_f = np.frombuffer(key, dtype=float).copy(), f
+        near = sorted((cache.values[k][0], k) for k in cache.order[seen:]
+                      if feasibility_tol < cache.values[k][2] <= RESTORE_VIOLATION
+                      and cache.values[k][0] < best_f)
+        tried: list[np.ndarray] = []
+        for f, key in near:
+            if len(tried) >= candidates:
+                break
+            if f >= best_f:  # no longer above the best (an earlier candidate got there)
+                continue
+            x = np.frombuffer(key, dtype=float).copy()
+            if any(np.max(np.abs(x - y)) < _DISTINCT for y in tried):
+                continue
+            tried.append(x)
+            try:
+                found = restore_feasibility(batch, x, feasibility_tol=feasibility_tol,
+                                            fd_step=fd_step, _cache=cache)
+            except _Exhausted:
+                break
+            if found is not None and found[1] < best_f:
+                best_x, best_f = found[0], found[1]
+                restored += 1
+        if not best_f < round_start_f - round_gain:
+            break
+    return PolishResult(best_x, best_f, len(cache.values), runs, restored)
