@@ -27,6 +27,9 @@ from tolerances import REPRODUCED_HEIGHT_ATOL_M
 import mjvault
 from mjvault.config import ConfigError
 from mjvault.optimize.job import load_job
+from mjvault.optimize import search
+from mjvault.optimize.adapters import RESTORE_VIOLATION
+from mjvault.optimize.problem import Evaluation
 from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
 from mjvault.torques import Poly6Torques
 
@@ -49,6 +52,7 @@ seed_evaluations = 192
 screen_evaluations = 96
 evaluations = 240
 slsqp_iterations = 1
+polish_starts = 2
 # A small first step: the few hundred evaluations stay near the tracker seed.
 sigma0 = 0.05
 
@@ -118,6 +122,47 @@ def reference_run(easy_job_file, tmp_path_factory):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     return out
+
+
+# --- polish starts -------------------------------------------------------------------------
+
+def _vault(height, violation):
+    return Evaluation(height, {"g": violation}, "released", 1.0, 0.3)
+
+
+def test_polish_candidates_are_the_highest_distinct_near_feasible_vaults():
+    run = search._Run(es=None, best_x=np.zeros(21))
+    far = np.full(21, 1.0)
+    search._note_candidate(run, _vault(9.0, 2 * RESTORE_VIOLATION), far)  # too far outside
+    search._note_candidate(run, _vault(float("nan"), 0.0), far)  # no height
+    assert run.candidates == []
+    near = 0.5 * search._CANDIDATE_DISTINCT
+    search._note_candidate(run, _vault(7.0, 0.0), np.zeros(21))
+    search._note_candidate(run, _vault(6.9, RESTORE_VIOLATION), np.full(21, near))  # same, lower
+    assert [h for h, _ in run.candidates] == [7.0]
+    search._note_candidate(run, _vault(7.1, 0.01), np.full(21, near))  # same, higher: replaces
+    assert [h for h, _ in run.candidates] == [7.1]
+    np.testing.assert_array_equal(run.candidates[0][1], np.full(21, near))
+    n = 2 * search._CANDIDATES
+    for k in range(n):  # distinct points, rising, all below 7.1
+        search._note_candidate(run, _vault(5.0 + 0.05 * k, 0.0), np.full(21, 0.1 * (k + 1)))
+    heights = [h for h, _ in run.candidates]
+    assert len(heights) == search._CANDIDATES and heights == sorted(heights, reverse=True)
+    assert heights[0] == 7.1  # and the highest of the rest
+    assert heights[-1] == pytest.approx(5.0 + 0.05 * (n - search._CANDIDATES + 1))
+
+
+def test_polish_starts_from_the_best_feasible_vault_then_distinct_candidates():
+    job = load_job(BENCHMARK_TOML).replace_settings(polish_starts=3)
+    best = np.zeros(21)
+    state = search._State("digest", best_feasible_x=best, best_feasible_h=7.5)
+    state.run = search._Run(es=None, best_x=best)
+    state.run.candidates = [(7.5, best + 1e-3), (7.4, best + 0.1), (7.3, best + 0.1 + 1e-3),
+                            (7.2, best + 0.2), (7.1, best + 0.3)]
+    starts = search._polish_starts(job, state)
+    assert len(starts) == 3
+    for got, want in zip(starts, (best, best + 0.1, best + 0.2)):
+        np.testing.assert_array_equal(got, want)
 
 
 # --- in-process runs ---------------------------------------------------------------------

@@ -37,15 +37,19 @@ class Settings:
     seed_evaluations: int = 2000  # per start: feedback-tracker phase (a complete vault)
     seed_sigma0: float = 0.6
     screen_evaluations: int = 1000  # per start: open-loop CMA-ES from the fitted seed
-    evaluations: int = 9000  # the best screened start continues for this many more
+    evaluations: int = 4000  # the best screened start continues for this many more
     sigma0: float = 0.15  # in units of each joint's torque bound
     basis_duration_s: float = 1.0  # Chebyshev nodes of the torque basis span [0, this]
     penalty_m: float = 30.0  # metres of height per unit of normalised violation
-    slsqp_iterations: int = 60
+    polish_starts: int = 5  # the best feasible vault and the highest near-feasible ones
+    slsqp_iterations: int = 60  # per SLSQP run of a polish
+    slsqp_rounds: int = 4  # SLSQP runs per start, each from the last one's improvement
+    slsqp_evaluations: int = 1500  # per polish start
 
     def __post_init__(self):
         ints = ("seed", "workers", "popsize", "starts", "seed_evaluations",
-                "screen_evaluations", "evaluations", "slsqp_iterations")
+                "screen_evaluations", "evaluations", "polish_starts", "slsqp_iterations",
+                "slsqp_rounds", "slsqp_evaluations")
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -58,6 +62,7 @@ class Settings:
                 object.__setattr__(self, f.name, int(value))
         for name, lo in (("workers", 1), ("popsize", 4), ("starts", 1), ("seed_evaluations", 1),
                          ("screen_evaluations", 1), ("evaluations", 0), ("slsqp_iterations", 0),
+                         ("polish_starts", 1), ("slsqp_rounds", 1), ("slsqp_evaluations", 1),
                          ("seed", 0)):
             if getattr(self, name) < lo:
                 raise ConfigError(f"optimizer.{name}", f"must be ≥ {lo}, got {getattr(self, name)}")

@@ -50,7 +50,7 @@ from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-CHECKPOINT_VERSION = 3
+CHECKPOINT_VERSION = 4
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 # A screen that lost the seed's vault — no feasible vault, and the least penalised one
@@ -62,6 +62,12 @@ _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 _LOST_VIOLATION = 1.0
 _FALLBACK_SIGMA = 1.0 / 3.0
 _RELAX_FRACTION = 0.5
+# The polish starts SLSQP again only after a round that gained more than this height.
+_ROUND_GAIN_M = 1e-3
+# Polish starts besides the best feasible vault: the highest near-feasible vaults of
+# the open-loop CMA-ES run, this far apart in every node coordinate at least.
+_CANDIDATES = 16
+_CANDIDATE_DISTINCT = 0.02
 
 
 class CheckpointError(ValueError):
@@ -135,6 +141,34 @@ def _evaluate_in_worker(task):
     return evaluate(job.scenario, _controls(job, phase, x), job.bounds, path_samples=path_samples)
 
 
+def _polish_in_worker(task):
+    """One polish start, evaluated in this process (one start per worker)."""
+    x0, samples = task
+    job = _WORKER_JOB
+    s = job.settings
+    count = 0
+
+    def batch(points):
+        nonlocal count
+        count += len(points)
+        evals = [evaluate(job.scenario, _controls(job, "cmaes", p), job.bounds, path_samples=samples)
+                 for p in points]
+        return [(-e.height_m, e.path_g, e.max_violation) for e in evals]
+
+    x0 = np.asarray(x0, dtype=float)
+    f0, _, violation = batch([x0])[0]
+    if violation > constraints.FEASIBILITY_TOL:
+        found = adapters.restore_feasibility(batch, x0, feasibility_tol=constraints.FEASIBILITY_TOL)
+        if found is None:
+            return None, -math.inf, count, 0, 0
+        x0 = found[0]
+    polished = adapters.slsqp_polish(batch, x0, maxiter=s.slsqp_iterations,
+                                     feasibility_tol=constraints.FEASIBILITY_TOL,
+                                     rounds=s.slsqp_rounds, candidates=adapters.RESTORE_CANDIDATES,
+                                     max_evaluations=s.slsqp_evaluations, round_gain=_ROUND_GAIN_M)
+    return polished.x, -polished.f, count, polished.rounds, polished.restored
+
+
 class _Evaluator:
     def __init__(self, job: Job):
         self.job = job
@@ -155,6 +189,16 @@ class _Evaluator:
             _init_worker(self.job)
             return [_evaluate_in_worker(t) for t in tasks]
         return self.pool.map(_evaluate_in_worker, tasks, chunksize=max(1, len(tasks) // (4 * self.job.settings.workers)))
+
+    def polish(self, tasks):
+        """_polish_in_worker over tasks, one task per worker at a time."""
+        if self.pool is None:
+            _init_worker(self.job)
+            out = [_polish_in_worker(t) for t in tasks]
+        else:
+            out = self.pool.map(_polish_in_worker, tasks, chunksize=1)
+        self.count += sum(o[2] for o in out)
+        return out
 
     def close(self):
         if self.pool is not None:
@@ -180,6 +224,9 @@ class _Run:
     # run's evaluation count at which it has shrunk to zero.
     allowance0: float = 0.0
     relax_evaluations: int = 0
+    # The highest distinct vaults within adapters.RESTORE_VIOLATION of feasible
+    # (height, x), highest first: further starts for the polish.
+    candidates: list = dataclasses.field(default_factory=list)
 
     def allowance(self) -> float:
         k = self.es.evaluations
@@ -363,6 +410,8 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
             f = penalised(e, s.penalty_m)  # the best point is judged unrelaxed
             if f < run.best_f:
                 run.best_f, run.best_x = f, np.array(x)
+            if phase != "seed":
+                _note_candidate(run, e, x)
             if phase != "seed" and e.feasible and e.height_m > run.best_feasible_h:
                 run.best_feasible_h, run.best_feasible_x = e.height_m, np.array(x)
                 if e.height_m > state.best_feasible_h:
@@ -391,6 +440,24 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
             progress(_progress_line(state, es.generation, left, rate))
 
 
+def _note_candidate(run: _Run, e: Evaluation, x):
+    """Keep the _CANDIDATES highest vaults near feasible, no two within _CANDIDATE_DISTINCT."""
+    if not (math.isfinite(e.height_m) and e.max_violation <= adapters.RESTORE_VIOLATION):
+        return
+    cands = run.candidates
+    if len(cands) == _CANDIDATES and e.height_m <= cands[-1][0]:
+        return
+    x = np.array(x)
+    close = [i for i, (_, y) in enumerate(cands) if np.max(np.abs(x - y)) < _CANDIDATE_DISTINCT]
+    if close:
+        if e.height_m <= cands[close[0]][0]:
+            return
+        del cands[close[0]]
+    cands.append((e.height_m, x))
+    cands.sort(key=lambda c: -c[0])
+    del cands[_CANDIDATES:]
+
+
 def _fit_seed(job, state) -> Poly6Torques:
     """Poly6 fit to the best tracker vault's applied torques (over its duration)."""
     res = simulate(job.scenario, tracker_from_vector(state.run.best_x, job.settings))
@@ -399,44 +466,54 @@ def _fit_seed(job, state) -> Poly6Torques:
     return fit_poly6(tr["t_s"], applied)
 
 
+def _polish_starts(job, state) -> list[np.ndarray]:
+    """The best feasible vault, then the highest distinct near-feasible ones of the run."""
+    starts = [np.asarray(state.best_feasible_x, dtype=float)]
+    for _, x in (state.run.candidates if state.run is not None else ()):
+        if len(starts) >= job.settings.polish_starts:
+            break
+        if all(np.max(np.abs(x - y)) >= _CANDIDATE_DISTINCT for y in starts):
+            starts.append(x)
+    return starts
+
+
 def _run_slsqp(job, state, evaluator, progress, t_start):
-    """Polish the best feasible point; keep only a re-checked feasible improvement."""
+    """Polish from several starts, one per worker; keep a re-checked feasible improvement."""
     s = job.settings
     if s.slsqp_iterations == 0 or state.best_feasible_x is None:
         return
     # Constraints instant by instant (smooth, unlike their maxima over time) over the
-    # start's vault and a quarter more, so a later release stays covered; every visited
+    # best vault and a quarter more, so a later release stays covered; every visited
     # point is still judged by the maxima over the whole vault.
     start = evaluator("cmaes", [state.best_feasible_x])[0]
+    state.evaluations += 1
     dt = job.scenario.timestep_s
     release = start.release_time_s if math.isfinite(start.release_time_s) else job.scenario.max_time_s
     samples = math.ceil(1.25 * release / dt) + 2
-
-    def batch(points):
-        evals = evaluator("cmaes", points, path_samples=samples)
-        return [(-e.height_m, e.path_g, e.max_violation) for e in evals]
-
-    polished = adapters.slsqp_polish(batch, state.best_feasible_x, maxiter=s.slsqp_iterations,
-                                     feasibility_tol=constraints.FEASIBILITY_TOL)
-    state.evaluations += polished.visited + 1
-    if -polished.f > state.best_feasible_h:
-        state.best_feasible_h, state.best_feasible_x = -polished.f, polished.x
-    state.history.append({
-        "phase": "slsqp",
-        "start": state.start,
-        "generation": 0,
-        "evaluations": state.evaluations,
-        "best_height_m": state.best_feasible_h,
-        "generation_best_height_m": -polished.f,
-        "max_violation": 0.0,
-        "best_penalised_m": -state.best_feasible_h,
-        "sigma": math.nan,
-        "allowance": 0.0,
-        "wall_s": time.perf_counter() - t_start,
-    })
+    starts = _polish_starts(job, state)
+    results = evaluator.polish([(x, samples) for x in starts])
+    for k, (x, h, count, runs, _) in enumerate(results):
+        state.evaluations += count
+        if x is not None and h > state.best_feasible_h:
+            state.best_feasible_h, state.best_feasible_x = h, x
+        state.history.append({
+            "phase": "slsqp",
+            "start": k,
+            "generation": runs,
+            "evaluations": state.evaluations,
+            "best_height_m": state.best_feasible_h,
+            "generation_best_height_m": h if x is not None else math.nan,
+            "max_violation": 0.0 if x is not None else math.nan,
+            "best_penalised_m": -state.best_feasible_h,
+            "sigma": math.nan,
+            "allowance": 0.0,
+            "wall_s": time.perf_counter() - t_start,
+        })
     if progress is not None:
+        heights = ", ".join(f"{h:.3f}" for _, h, *_ in results)
+        restored = sum(r[4] for r in results)
         progress(f"slsqp  done   | best feasible {state.best_feasible_h:.3f} m | "
-                 f"{polished.visited} evaluations")
+                 f"{len(starts)} starts: {heights} m ({restored} restored)")
 
 
 def _final(job, state, t_start) -> OptimizeResult:
