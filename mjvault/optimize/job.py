@@ -41,7 +41,7 @@ class Settings:
     sigma0: float = 0.15  # in units of each joint's torque bound
     basis_duration_s: float = 1.0  # Chebyshev nodes of the torque basis span [0, this]
     penalty_m: float = 30.0  # metres of height per unit of normalised violation
-    polish_starts: int = 5  # the best feasible vault and the highest near-feasible ones
+    polish_starts: int = 4  # the best feasible vault and the highest near-feasible ones
     slsqp_iterations: int = 60  # per SLSQP run of a polish
     slsqp_rounds: int = 4  # SLSQP runs per start, each from the last one's improvement
     slsqp_evaluations: int = 1500  # per polish start
