@@ -10,6 +10,11 @@
    phases (CMA-ES, then SLSQP) run from there with the job's seed
    (`optimize(job, initial_torques=guess)`).
 
+The machine's speed is measured before and after (`reference_vault_ms`: one
+evaluation of examples/example_torques.json on the benchmark, in this process, the
+fastest of five rounds of 50): on a shared virtual machine it can change by a factor of
+two within an hour, and wall times are only comparable at the same reference speed.
+
 CPU time counts this process and its worker processes as the kernel accounts them (on
 a contended virtual machine that can read well below the idle figure). The machine's
 load average is printed: wall times on a shared machine are only comparable at a
@@ -121,6 +126,22 @@ def run_from_guess(label, job: Job, guess: Poly6Torques) -> Run:
     return run
 
 
+def reference_vault_ms(job: Job) -> float:
+    """One evaluation of the example vault, ms: the fastest of 5 rounds of 50."""
+    import json
+
+    with open(ROOT / "examples" / "example_torques.json", encoding="utf-8") as fh:
+        torques = Poly6Torques.from_json_dict(json.load(fh))
+    evaluate(job.scenario, torques, job.bounds)
+    rounds = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(50):
+            evaluate(job.scenario, torques, job.bounds)
+        rounds.append((time.perf_counter() - t0) / 50 * 1e3)
+    return min(rounds)
+
+
 def _source_state() -> dict:
     """The commit measured and whether the optimiser sources differ from it."""
     def git(*args):
@@ -218,6 +239,7 @@ def main():
     job = load_job(args.job).replace_settings(workers=args.workers)
     load_start = os.getloadavg()
     source = _source_state()  # the code this process has loaded
+    speed_start = reference_vault_ms(job)
 
     seed_runs, seed1 = [], None
     for seed in range(1, args.seeds + 1):
@@ -234,6 +256,7 @@ def main():
             guess_runs.append(run_from_guess(f"guess {k}", base, guess))
             _progress(guess_runs[-1])
     load_end = os.getloadavg()
+    speed_end = reference_vault_ms(job)
 
     report = {
         "job": str(args.job),
@@ -242,6 +265,8 @@ def main():
         "workers": args.workers,
         "load_average_start": load_start,
         "load_average_end": load_end,
+        "reference_vault_ms_start": speed_start,
+        "reference_vault_ms_end": speed_end,
         "seeds": [dataclasses.asdict(r) for r in seed_runs],
         "seeds_summary": summary(seed_runs),
         "guesses": [dataclasses.asdict(r) for r in guess_runs],
@@ -262,7 +287,8 @@ def main():
     print(f"commit {src['commit']}"
           f"{' (optimiser sources modified, ' + src['optimizer_sources_sha256'] + ')' if src['modified'] else ''}; "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end "
-          f"({os.cpu_count()} CPUs)")
+          f"({os.cpu_count()} CPUs); reference vault {speed_start:.2f} ms at start, "
+          f"{speed_end:.2f} ms at end")
     print(summary_line("seeds", report["seeds_summary"]))
     if guess_runs:
         print(summary_line("initial guesses", report["guesses_summary"]))
