@@ -16,13 +16,19 @@
    up to the seed's own are free at first, and the allowance shrinks to zero over
    the first half of the budget, so real vaults stay ahead until they are pulled
    inside the bounds.
-3. **SLSQP** (scipy) polishing from the best feasible point, with forward-difference
-   gradients and the instant-by-instant constraints sampled row by row
-   (`constraints.path_values`: smooth, where their maxima over time have kinks that
-   stall it). Every point it visits is judged by the maxima over the whole vault; its
-   answer is re-simulated and kept only if it really is feasible and higher.
+3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
+   instant-by-instant constraints sampled row by row (`constraints.path_values`:
+   smooth, where their maxima over time have kinks that stall it), from
+   `polish_starts` starts: the best feasible vault and the highest distinct vaults
+   within `adapters.RESTORE_VIOLATION` of feasible that the CMA-ES run saw (where a
+   polish ends depends on its start almost at random; docs/RESULTS.md). Each start
+   runs whole in one worker. SLSQP climbs far but stops outside the thin feasible set;
+   the highest points it visited are projected back inside
+   (`adapters.restore_feasibility`) and SLSQP starts again from the best
+   (`adapters.slsqp_polish`). Every point is judged by the maxima over the whole
+   vault; the answer is re-simulated and kept only if it really is feasible and higher.
 
-`optimize(job)` is a plain function (job in, result out). Populations and gradients are
+`optimize(job)` is a plain function (job in, result out). Populations and polish starts are
 evaluated in worker processes; the result does not depend on their number. With
 `out_dir` every generation is checkpointed atomically and `resume=True` continues a
 killed run to the same result.
