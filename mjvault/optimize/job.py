@@ -44,7 +44,7 @@ class Settings:
     polish_starts: int = 4  # the best feasible vault and the highest near-feasible ones
     slsqp_iterations: int = 60  # per SLSQP run of a polish
     slsqp_rounds: int = 4  # SLSQP runs per start, each from the last one's improvement
-    slsqp_evaluations: int = 1500  # per polish start
+    slsqp_evaluations: int = 1200  # per polish start
 
     def __post_init__(self):
         ints = ("seed", "workers", "popsize", "starts", "seed_evaluations",
