@@ -165,6 +165,29 @@ def test_polish_starts_from_the_best_feasible_vault_then_distinct_candidates():
         np.testing.assert_array_equal(got, want)
 
 
+def test_the_choice_is_the_highest_vault_whose_step_check_passes(monkeypatch):
+    job = load_job(BENCHMARK_TOML)
+    xa, xb, xc = (np.full(21, v) for v in (0.1, 0.2, 0.3))
+    converged = {}
+
+    class Check:
+        def __init__(self, ok):
+            self.converged = ok
+
+    def fake_step_check(scenario, torques):
+        x = search._basis(job).from_torques(torques)
+        return Check(converged[round(float(x[0]), 6)])
+
+    monkeypatch.setattr(search, "step_check", fake_step_check)
+    found = [(7.0, xc), (8.0, xa), (7.5, xb)]
+    converged.update({0.1: False, 0.2: True, 0.3: True})
+    h, x, passed_over = search._converged_best(job, found)
+    assert (h, passed_over) == (7.5, 1) and x is xb
+    converged.update({0.1: False, 0.2: False, 0.3: False})  # none passes: the highest
+    h, x, passed_over = search._converged_best(job, found)
+    assert (h, passed_over) == (8.0, 0) and x is xa
+
+
 # --- in-process runs ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("easy", [False, True], ids=["benchmark_bounds", "easy_bounds"])
@@ -190,8 +213,8 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
         evals = [row["evaluations"] for row in res.history]
         assert evals == sorted(evals) and evals[-1] == res.evaluations
         assert {row["phase"] for row in res.history} >= {"seed", "screen", "cmaes"}
-    if easy:  # a feasible vault was found, so SLSQP polished it
-        assert one.feasible and one.history[-1]["phase"] == "slsqp"
+    if easy:  # a feasible vault was found, so SLSQP polished it and the choice followed
+        assert one.feasible and [r["phase"] for r in one.history[-3:]] == ["slsqp", "slsqp", "select"]
         assert one.height_m == one.history[-1]["best_height_m"]
     assert comparable(one) == comparable(two)
 
@@ -314,7 +337,7 @@ def test_sigkill_and_resume_give_the_uninterrupted_result(easy_job_file, referen
     assert_same_run(out, reference_run)
     reference = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
     assert reference["feasible"]  # the run got through SLSQP
-    assert history_without_wall_time(reference_run)[-1]["phase"] == "slsqp"
+    assert history_without_wall_time(reference_run)[-1]["phase"] == "select"
 
 
 def test_resuming_a_finished_run_rewrites_the_same_result(easy_job_file, reference_run, tmp_path):

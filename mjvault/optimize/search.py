@@ -52,7 +52,7 @@ from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.feedback import Tracker, fit_poly6
 from mjvault.optimize.job import Job
 from mjvault.optimize.problem import Evaluation, evaluate
-from mjvault.simulate import setup, simulate
+from mjvault.simulate import setup, simulate, step_check
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
@@ -498,10 +498,11 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
     samples = math.ceil(1.25 * release / dt) + 2
     starts = _polish_starts(job, state)
     results = evaluator.polish([(x, samples) for x in starts])
+    found = [(state.best_feasible_h, state.best_feasible_x)]
     for k, (x, h, count, runs, _) in enumerate(results):
         state.evaluations += count
-        if x is not None and h > state.best_feasible_h:
-            state.best_feasible_h, state.best_feasible_x = h, x
+        if x is not None:
+            found.append((h, x))
         state.history.append({
             "phase": "slsqp",
             "start": k,
@@ -515,11 +516,41 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
             "allowance": 0.0,
             "wall_s": time.perf_counter() - t_start,
         })
+    state.best_feasible_h, state.best_feasible_x, rejected = _converged_best(job, found)
+    state.history.append({  # the choice: the highest vault whose step check passes
+        "phase": "select",
+        "start": -1,
+        "generation": rejected,
+        "evaluations": state.evaluations,
+        "best_height_m": state.best_feasible_h,
+        "generation_best_height_m": state.best_feasible_h,
+        "max_violation": 0.0,
+        "best_penalised_m": -state.best_feasible_h,
+        "sigma": math.nan,
+        "allowance": 0.0,
+        "wall_s": time.perf_counter() - t_start,
+    })
     if progress is not None:
         heights = ", ".join(f"{h:.3f}" for _, h, *_ in results)
         restored = sum(r[4] for r in results)
         progress(f"slsqp  done   | best feasible {state.best_feasible_h:.3f} m | "
-                 f"{len(starts)} starts: {heights} m ({restored} restored)")
+                 f"{len(starts)} starts: {heights} m ({restored} restored; "
+                 f"{rejected} higher passed over, their step not converged)")
+
+
+def _converged_best(job, found):
+    """The highest of the (height, x) found whose step check passes, else the highest.
+
+    A vault can owe its height to the step: one whose chord came within a whisker of
+    the release chord and, at 10 ms, just missed it went on a metre higher than the
+    same torques at 2.5 ms (docs/RESULTS.md). Returns (height, x, how many higher
+    vaults were passed over); none are when no vault passes.
+    """
+    ranked = sorted(found, key=lambda hx: -hx[0])
+    for k, (h, x) in enumerate(ranked):
+        if step_check(job.scenario, _basis(job).to_torques(x)).converged:
+            return h, x, k
+    return ranked[0][0], ranked[0][1], 0
 
 
 def _final(job, state, t_start) -> OptimizeResult:
