@@ -165,14 +165,15 @@ def test_polish_starts_from_the_best_feasible_vault_then_distinct_candidates():
         np.testing.assert_array_equal(got, want)
 
 
-def test_the_choice_is_the_highest_vault_whose_step_check_passes(monkeypatch):
+def test_the_choice_is_the_highest_vault_whose_height_is_converged_at_its_step(monkeypatch):
     job = load_job(BENCHMARK_TOML)
     xa, xb, xc = (np.full(21, v) for v in (0.1, 0.2, 0.3))
     converged = {}
 
-    class Check:
+    class Check:  # only the height criterion decides; the ledger's is not required
         def __init__(self, ok):
-            self.converged = ok
+            self.height_change_m = 0.5e-3 if ok else 2e-3
+            self.converged = False
 
     def fake_step_check(scenario, torques):
         x = search._basis(job).from_torques(torques)

@@ -52,7 +52,7 @@ from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.feedback import Tracker, fit_poly6
 from mjvault.optimize.job import Job
 from mjvault.optimize.problem import Evaluation, evaluate
-from mjvault.simulate import setup, simulate, step_check
+from mjvault.simulate import STEP_CHECK_HEIGHT_M, setup, simulate, step_check
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
@@ -535,20 +535,24 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
         restored = sum(r[4] for r in results)
         progress(f"slsqp  done   | best feasible {state.best_feasible_h:.3f} m | "
                  f"{len(starts)} starts: {heights} m ({restored} restored; "
-                 f"{rejected} higher passed over, their step not converged)")
+                 f"{rejected} higher passed over, their height not converged at the step)")
 
 
 def _converged_best(job, found):
-    """The highest of the (height, x) found whose step check passes, else the highest.
+    """The highest of the (height, x) found whose height is converged, else the highest.
 
     A vault can owe its height to the step: one whose chord came within a whisker of
     the release chord and, at 10 ms, just missed it went on a metre higher than the
-    same torques at 2.5 ms (docs/RESULTS.md). Returns (height, x, how many higher
+    same torques at 2.5 ms (docs/RESULTS.md). Converged: the height moves by less than
+    STEP_CHECK_HEIGHT_M at a quarter of the step (the ledger criterion of the step
+    check is not required: the violent benchmark vaults close their ledger to 0.11 %
+    at 10 ms while their height moves by 0.2 mm). Returns (height, x, how many higher
     vaults were passed over); none are when no vault passes.
     """
     ranked = sorted(found, key=lambda hx: -hx[0])
     for k, (h, x) in enumerate(ranked):
-        if step_check(job.scenario, _basis(job).to_torques(x)).converged:
+        check = step_check(job.scenario, _basis(job).to_torques(x))
+        if abs(check.height_change_m) < STEP_CHECK_HEIGHT_M:
             return h, x, k
     return ranked[0][0], ranked[0][1], 0
 
