@@ -167,7 +167,7 @@ def _slsqp(cache: _Cache, x0, maxiter: int, fd_step: float):
 
 def restore_feasibility(batch, x, *, feasibility_tol: float, iterations: int = RESTORE_ITERATIONS,
                         fd_step: float = FD_STEP, margin: float = RESTORE_MARGIN,
-                        near: float = RESTORE_NEAR, _cache: _Cache | None = None):
+                        near: float = RESTORE_NEAR):
     """A feasible point next to a slightly infeasible x, or None.
 
     Gauss–Newton projection: g is linearised by forward differences and the smallest
@@ -177,7 +177,13 @@ def restore_feasibility(batch, x, *, feasibility_tol: float, iterations: int = R
     batch as in `slsqp_polish`. Returns (x, f, violation) of the first point whose
     violation is ≤ feasibility_tol.
     """
-    cache = _cache if _cache is not None else _Cache(batch, None)
+    return _restore(_Cache(batch, None), x, feasibility_tol=feasibility_tol,
+                    iterations=iterations, fd_step=fd_step, margin=margin, near=near)
+
+
+def _restore(cache: _Cache, x, *, feasibility_tol: float, iterations: int = RESTORE_ITERATIONS,
+             fd_step: float = FD_STEP, margin: float = RESTORE_MARGIN, near: float = RESTORE_NEAR):
+    """restore_feasibility on points evaluated through `cache` (shared with a polish)."""
     x = np.asarray(x, dtype=float)
     n = len(x)
     for _ in range(iterations):
@@ -218,8 +224,9 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
     up outside the constraints. With candidates > 0, the highest visited points within
     RESTORE_VIOLATION of feasible (up to `candidates` distinct ones) are then brought
     inside by `restore_feasibility`; while a round improves the best feasible f by more
-    than `round_gain`, SLSQP starts again from it (at most `rounds` SLSQP runs). max_evaluations caps the
-    distinct points evaluated (SLSQP stops before a batch would pass it).
+    than `round_gain`, SLSQP starts again from it (at most `rounds` SLSQP runs).
+    max_evaluations caps the distinct points evaluated (SLSQP stops before a batch
+    would pass it).
     """
     x0 = np.asarray(x0, dtype=float)
     cache = _Cache(batch, max_evaluations)
@@ -248,8 +255,7 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
                 continue
             tried.append(x)
             try:
-                found = restore_feasibility(batch, x, feasibility_tol=feasibility_tol,
-                                            fd_step=fd_step, _cache=cache)
+                found = _restore(cache, x, feasibility_tol=feasibility_tol, fd_step=fd_step)
             except _Exhausted:
                 break
             if found is not None and found[1] < best_f:
