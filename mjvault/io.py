@@ -87,7 +87,7 @@ def versions() -> dict:
     import numpy
     import scipy
 
-    from mjvault import __version__
+    from mjvault import __version__, poleforce
 
     return {
         "mjvault": __version__,
@@ -95,6 +95,8 @@ def versions() -> dict:
         "numpy": numpy.__version__,
         "scipy": scipy.__version__,
         "python": platform.python_version(),
+        # "compiled" or "python": the same results, at different speeds (mjvault.poleforce).
+        "pole_force_callback": poleforce.backend(),
     }
 
 

@@ -14,6 +14,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import ctypes
 import dataclasses
 import functools
 import math
@@ -22,7 +23,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 
-from mjvault import crossing, elastica, kinematics, poletable
+from mjvault import crossing, elastica, kinematics, poleforce, poletable
 from mjvault.anthropometry import Segments, segments
 from mjvault.initial import InitialState, initial_state
 from mjvault.model import build_model
@@ -243,6 +244,8 @@ def _integrate(su: Setup, controls: Controls):
     release = sc.release_chord_fraction * sc.pole_length_m
     n_max = math.floor(sc.max_time_s / dt + 1e-9)
     callback = _PoleForce(su, controls, d)
+    # The compiled callback, where there is one, and its flag for steps it cannot do.
+    fast, miss = _compiled_callback(su, controls)
     qpos, qvel = d.qpos, d.qvel
     rows_q = [qpos.copy()]
     rows_v = [qvel.copy()]
@@ -253,10 +256,25 @@ def _integrate(su: Setup, controls: Controls):
     previous_warning = mujoco.get_mju_user_warning()
     # MuJoCo would append its warnings to MUJOCO_LOG.TXT in the working directory.
     mujoco.set_mju_user_warning(warnings.append)
-    mujoco.set_mjcb_passive(callback.fn)
+    mujoco.set_mjcb_passive(callback.fn if fast is None else fast)
     try:
         for n in range(n_max):
+            t_start = d.time
             mujoco.mj_step(m, d)
+            if miss is not None and miss.value:
+                # The table had no patch at a stage: this step again, in Python, which
+                # solves the elastica there. The state is qpos, qvel and time; the reset
+                # also clears MuJoCo's warning counters (it reports a warning only once
+                # per reset, and the Python step must report its own).
+                miss.value = 0
+                warnings.clear()
+                mujoco.mj_resetData(m, d)
+                qpos[:] = rows_q[-1]
+                qvel[:] = rows_v[-1]
+                d.time = t_start
+                mujoco.set_mjcb_passive(callback.fn)
+                mujoco.mj_step(m, d)
+                mujoco.set_mjcb_passive(fast)
             if warnings:  # bad accelerations: MuJoCo has reset the state
                 stop = STOP_UNSTABLE
                 break
@@ -269,6 +287,10 @@ def _integrate(su: Setup, controls: Controls):
                 (new_chord is not None and new_chord >= release)
                 or (failure == "straight" and _chord_rate(l1, rows_q[-1], rows_v[-1]) > 0.0)
             )
+            if crosses and fast is not None:
+                # The release is located in Python (its trials watch for failures).
+                mujoco.set_mjcb_passive(callback.fn)
+                fast = miss = None
             located = crosses and _locate_release(
                 m, d, callback, rows_t[-1], rows_q[-1], rows_v[-1], dt, chord, new_chord,
                 release, l1,
@@ -291,6 +313,52 @@ def _integrate(su: Setup, controls: Controls):
         mujoco.set_mju_user_warning(previous_warning)
         m.opt.timestep = dt
     return rows_q, rows_v, rows_t, stop
+
+
+def _compiled_callback(su: Setup, controls: Controls):
+    """(the compiled passive callback set up for this vault, its miss flag), or (None, None).
+
+    Only poly6 torques are compiled; a feedback `Controller` runs in Python.
+    """
+    lib = poleforce.library()
+    if lib is None or not isinstance(controls, Poly6Torques):
+        return None, None
+    sc = su.scenario
+    length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
+    table, valid, coefficients = _table_pointers()
+    miss = ctypes.c_int(0)
+    params = poleforce.Params(
+        l1=su.segments.l1_m,
+        inv_length=1.0 / length,
+        moment_scale=length / stiffness,
+        force_scale=stiffness / length**2,
+        ch=(ctypes.c_double * 7)(*controls.hand),
+        cs=(ctypes.c_double * 7)(*controls.shoulder),
+        cp=(ctypes.c_double * 7)(*controls.hip),
+        c_min=poletable.C_OVER_L_MIN,
+        c_max=poletable.C_OVER_L_MAX,
+        q_min=table.q_min,
+        q_step=table.q_step,
+        nu_min=table.nu_min,
+        nu_step=table.nu_step,
+        q_cells=table.q_cells,
+        nu_cells=table.nu_cells,
+        valid=valid,
+        coefficients=coefficients,
+        miss=ctypes.pointer(miss),
+    )
+    lib.mjv_set_params(ctypes.byref(params))  # copied: params need not outlive this call
+    return lib.mjv_passive, miss
+
+
+@functools.cache
+def _table_pointers():
+    """The process-wide pole table and the addresses of its validity bytes and p_chord
+    coefficients (the table, cached for the process, keeps them alive)."""
+    table = poletable.table()
+    valid = np.frombuffer(table.valid, dtype=np.uint8)
+    coefficients = np.frombuffer(table.p_chord_coefficients, dtype=np.float64)
+    return table, valid.ctypes.data, coefficients.ctypes.data
 
 
 def _locate_release(m, d, callback, t0, q0, v0, dt, c0, c1, target, l1):

@@ -322,7 +322,8 @@ def test_simulate_writes_the_run(tmp_path, torques_file, fake_simulate, capsys):
     assert record["energy"]["residual_J"] == pytest.approx(100.0 + 4000.0 - 4106.16 - (-0.5))
     assert record["scenario"]["pole_stiffness_Nm2"] == 2522.0
     assert record["torques"] == zero_torques_dict()
-    assert set(record["versions"]) == {"mjvault", "mujoco", "numpy", "scipy", "python"}
+    assert set(record["versions"]) == {"mjvault", "mujoco", "numpy", "scipy", "python",
+                                       "pole_force_callback"}
     assert record["step_check"] == {"timestep_s": 0.0025, "height_m": 6.5004,
                                     "height_change_m": 4e-4, "residual_fraction": 2e-4,
                                     "fine_residual_fraction": 1e-5, "converged": True}
