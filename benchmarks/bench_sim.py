@@ -1,8 +1,9 @@
 """Speed of the core simulator, measured in one process (DESIGN §7 targets).
 
-Prints: warm elastica solve µs; benchmark vault wall ms; vaults/s on one core; and the
+Prints: warm elastica solve µs; benchmark vault wall ms; vaults/s on one core; the
 ratio of one vault to a bare `mj_step` loop over the same number of steps on the same
-model, measured in this run.
+model; and, where the compiled passive-force callback runs (mjvault.poleforce), the
+same vault with the Python callback, as a ratio measured in this run.
 
     python benchmarks/bench_sim.py [--torques examples/example_torques.json] [--repeat 30]
 """
@@ -20,7 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 
-from mjvault import elastica, poletable
+from mjvault import elastica, poleforce, poletable
 from mjvault.scenario import BENCHMARK
 from mjvault.simulate import setup, simulate
 from mjvault.torques import Poly6Torques
@@ -95,6 +96,19 @@ def main():
     print(f"bare mj_step loop, same steps        {bare_best * 1e3:8.3f} ms "
           f"({bare_best / n_steps * 1e6:.2f} us/step)")
     print(f"vault / bare mj_step ratio           {vault_best / bare_best:8.2f}")
+    print(f"passive-force callback               {poleforce.backend():>8}")
+    if poleforce.backend() == "compiled":
+        compiled = poleforce.library
+        poleforce.library = lambda: None
+        try:
+            python = simulate(BENCHMARK, torques)
+            python_best, _ = best_of(lambda: simulate(BENCHMARK, torques), args.repeat)
+        finally:
+            poleforce.library = compiled
+        same = python.height_m == res.height_m and all(
+            (python.trajectory[k] == res.trajectory[k]).all() for k in res.trajectory)
+        print(f"the same vault, Python callback      {python_best * 1e3:8.3f} ms "
+              f"({python_best / vault_best:.2f}x the compiled; identical: {same})")
 
 
 if __name__ == "__main__":
