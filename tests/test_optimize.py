@@ -165,6 +165,20 @@ def test_polish_starts_from_the_best_feasible_vault_then_distinct_candidates():
         np.testing.assert_array_equal(got, want)
 
 
+def test_without_a_feasible_vault_the_polish_starts_from_the_least_penalised_one():
+    # The polish brings it inside first (hand-power-bounded seed 4: CMA-ES ended 0.054
+    # of a bound outside, the polish at a feasible 6.24 m).
+    job = load_job(BENCHMARK_TOML).replace_settings(polish_starts=2)
+    least = np.full(21, 0.3)
+    state = search._State("digest")
+    state.run = search._Run(es=None, best_x=least)
+    state.run.candidates = [(7.0, least + 0.1)]
+    starts = search._polish_starts(job, state)
+    assert len(starts) == 2
+    np.testing.assert_array_equal(starts[0], least)
+    np.testing.assert_array_equal(starts[1], least + 0.1)
+
+
 def test_the_choice_is_the_highest_vault_whose_height_is_converged_at_its_step(monkeypatch):
     job = load_job(BENCHMARK_TOML)
     xa, xb, xc = (np.full(21, v) for v in (0.1, 0.2, 0.3))
@@ -213,7 +227,8 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
         assert tuple(res.history[0]) == HISTORY_KEYS
         evals = [row["evaluations"] for row in res.history]
         assert evals == sorted(evals) and evals[-1] == res.evaluations
-        assert {row["phase"] for row in res.history} >= {"seed", "screen", "cmaes"}
+        # The polish runs with or without a feasible CMA-ES vault.
+        assert {row["phase"] for row in res.history} >= {"seed", "screen", "cmaes", "slsqp"}
     if easy:  # a feasible vault was found, so SLSQP polished it and the choice followed
         assert one.feasible and [r["phase"] for r in one.history[-3:]] == ["slsqp", "slsqp", "select"]
         assert one.height_m == one.history[-1]["best_height_m"]

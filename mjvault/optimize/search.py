@@ -19,9 +19,10 @@
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
    smooth, where their maxima over time have kinks that stall it), from
-   `polish_starts` starts: the best feasible vault and the highest distinct vaults
-   within `adapters.RESTORE_VIOLATION` of feasible that the CMA-ES run saw (where a
-   polish ends depends on its start almost at random; docs/RESULTS.md). Each start
+   `polish_starts` starts: the best feasible vault (the least penalised one if CMA-ES
+   found none) and the highest distinct vaults within `adapters.RESTORE_VIOLATION` of
+   feasible that the CMA-ES run saw (where a polish ends depends on its start almost
+   at random; docs/RESULTS.md). Each start
    runs whole in one worker. SLSQP climbs far but stops outside the thin feasible set;
    the highest points it visited are projected back inside
    (`adapters.restore_feasibility`) and SLSQP starts again from the best
@@ -473,8 +474,13 @@ def _fit_seed(job, state) -> Poly6Torques:
 
 
 def _polish_starts(job, state) -> list[np.ndarray]:
-    """The best feasible vault, then the highest distinct near-feasible ones of the run."""
-    starts = [np.asarray(state.best_feasible_x, dtype=float)]
+    """The best feasible vault, then the highest distinct near-feasible ones of the run.
+
+    Without a feasible vault the first start is the run's least penalised vault: the
+    polish projects it inside the constraints first (`adapters.restore_feasibility`).
+    """
+    first = state.best_feasible_x if state.best_feasible_x is not None else state.run.best_x
+    starts = [np.asarray(first, dtype=float)]
     for _, x in (state.run.candidates if state.run is not None else ()):
         if len(starts) >= job.settings.polish_starts:
             break
@@ -486,19 +492,20 @@ def _polish_starts(job, state) -> list[np.ndarray]:
 def _run_slsqp(job, state, evaluator, progress, t_start):
     """Polish from several starts, one per worker; keep a re-checked feasible improvement."""
     s = job.settings
-    if s.slsqp_iterations == 0 or state.best_feasible_x is None:
+    if s.slsqp_iterations == 0 or (state.best_feasible_x is None and state.run is None):
         return
     # Constraints instant by instant (smooth, unlike their maxima over time) over the
-    # best vault and a quarter more, so a later release stays covered; every visited
-    # point is still judged by the maxima over the whole vault.
-    start = evaluator("cmaes", [state.best_feasible_x])[0]
+    # first start's vault and a quarter more, so a later release stays covered; every
+    # visited point is still judged by the maxima over the whole vault.
+    starts = _polish_starts(job, state)
+    start = evaluator("cmaes", [starts[0]])[0]
     state.evaluations += 1
     dt = job.scenario.timestep_s
     release = start.release_time_s if math.isfinite(start.release_time_s) else job.scenario.max_time_s
     samples = math.ceil(1.25 * release / dt) + 2
-    starts = _polish_starts(job, state)
     results = evaluator.polish([(x, samples) for x in starts])
-    found = [(state.best_feasible_h, state.best_feasible_x)]
+    found = [] if state.best_feasible_x is None else [(state.best_feasible_h, state.best_feasible_x)]
+    best_before = state.best_feasible_h if state.best_feasible_x is not None else math.nan
     for k, (x, h, count, runs, _) in enumerate(results):
         state.evaluations += count
         if x is not None:
@@ -508,14 +515,16 @@ def _run_slsqp(job, state, evaluator, progress, t_start):
             "start": k,
             "generation": runs,
             "evaluations": state.evaluations,
-            "best_height_m": state.best_feasible_h,
+            "best_height_m": best_before,
             "generation_best_height_m": h if x is not None else math.nan,
             "max_violation": 0.0 if x is not None else math.nan,
-            "best_penalised_m": -state.best_feasible_h,
+            "best_penalised_m": -best_before,
             "sigma": math.nan,
             "allowance": 0.0,
             "wall_s": time.perf_counter() - t_start,
         })
+    if not found:  # no start could be brought inside: the result stays infeasible
+        return
     state.best_feasible_h, state.best_feasible_x, rejected = _converged_best(job, found)
     state.history.append({  # the choice: the highest vault whose step check passes
         "phase": "select",
