@@ -16,6 +16,8 @@
 
 #include <mujoco/mujoco.h>
 
+#define MJV_KNOTS 16
+
 typedef struct {
   /* Segment and pole. */
   double l1, inv_length, moment_scale, force_scale;
@@ -27,6 +29,11 @@ typedef struct {
   const unsigned char* valid;
   const double* coefficients; /* p_chord: 16 per cell */
   int* miss;
+  /* 0: the poly6 torques above; 1: mjvault.tracker.Tracker, below. */
+  int mode;
+  int n_knots;
+  double knots[MJV_KNOTS], shoulder_ref[MJV_KNOTS], hip_ref[MJV_KNOTS], hand[MJV_KNOTS];
+  double kp2, kd2, kp3, kd3, lim1, lim2, lim3;
 } mjv_params;
 
 static mjv_params P;
@@ -57,6 +64,25 @@ static double chordwise(double c_over_l, double mu) {
   return r0 + s * (r1 + s * (r2 + s * r3));
 }
 
+/* Tracker._interp: piecewise linear over the knots, constant outside. */
+static double interp(double t, const double* values) {
+  const double* k = P.knots;
+  if (t <= k[0]) return values[0];
+  for (int i = 1; i < P.n_knots; i++) {
+    if (t <= k[i]) {
+      double w = (t - k[i - 1]) / (k[i] - k[i - 1]);
+      return values[i - 1] + w * (values[i] - values[i - 1]);
+    }
+  }
+  return values[P.n_knots - 1];
+}
+
+/* Tracker._clip: lim if x > lim else max(x, -lim) (Python's max keeps x unless
+ * -lim > x). */
+static double clip(double x, double lim) {
+  return x > lim ? lim : (-lim > x ? -lim : x);
+}
+
 static double horner(const double* c, double t) {
   return (((((c[0] * t + c[1]) * t + c[2]) * t + c[3]) * t + c[4]) * t + c[5]) * t + c[6];
 }
@@ -71,9 +97,22 @@ void mjv_passive(const mjModel* m, mjData* d) {
   double hx = x + P.l1 * s;
   double hz = z + P.l1 * c;
   double chord = sqrt(hx * hx + hz * hz);
-  double t1 = horner(P.ch, t);
-  double t2 = horner(P.cs, t);
-  double t3 = horner(P.cp, t);
+  double t1, t2, t3;
+  if (P.mode == 0) {
+    t1 = horner(P.ch, t);
+    t2 = horner(P.cs, t);
+    t3 = horner(P.cp, t);
+  } else { /* Tracker.torques */
+    const mjtNum* qvel = d->qvel;
+    double h = interp(t, P.hand);
+    double th = interp(t, P.shoulder_ref);
+    double ps = interp(t, P.hip_ref);
+    double u2 = P.kp2 * (th - qpos[3]) - P.kd2 * qvel[3];
+    double u3 = P.kp3 * (ps - qpos[4]) - P.kd3 * qvel[4];
+    t1 = clip(h, P.lim1);
+    t2 = clip(u2, P.lim2);
+    t3 = clip(u3, P.lim3);
+  }
   double p_chord = chordwise(chord * P.inv_length, t1 * P.moment_scale);
   double f_chord = 0.0, f_normal = 0.0;
   if (p_chord > 0.0) {

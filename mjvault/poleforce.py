@@ -30,6 +30,8 @@ import tempfile
 import mujoco
 
 SOURCE = pathlib.Path(__file__).with_name("poleforce.c")
+KNOTS = 16  # MJV_KNOTS: trackers with more knots run in Python
+MODE_POLY6, MODE_TRACKER = 0, 1
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-builtin", "-fno-fast-math")
 
 
@@ -55,6 +57,19 @@ class Params(ctypes.Structure):
         ("valid", ctypes.c_void_p),
         ("coefficients", ctypes.c_void_p),
         ("miss", ctypes.POINTER(ctypes.c_int)),
+        ("mode", ctypes.c_int),
+        ("n_knots", ctypes.c_int),
+        ("knots", ctypes.c_double * KNOTS),
+        ("shoulder_ref", ctypes.c_double * KNOTS),
+        ("hip_ref", ctypes.c_double * KNOTS),
+        ("hand", ctypes.c_double * KNOTS),
+        ("kp2", ctypes.c_double),
+        ("kd2", ctypes.c_double),
+        ("kp3", ctypes.c_double),
+        ("kd3", ctypes.c_double),
+        ("lim1", ctypes.c_double),
+        ("lim2", ctypes.c_double),
+        ("lim3", ctypes.c_double),
     ]
 
 

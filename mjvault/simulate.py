@@ -36,6 +36,7 @@ from mjvault.result import (
 )
 from mjvault.scenario import Scenario
 from mjvault.torques import Poly6Torques
+from mjvault.tracker import Tracker
 
 G = kinematics.GRAVITY_MPS2
 
@@ -318,10 +319,12 @@ def _integrate(su: Setup, controls: Controls):
 def _compiled_callback(su: Setup, controls: Controls):
     """(the compiled passive callback set up for this vault, its miss flag), or (None, None).
 
-    Only poly6 torques are compiled; a feedback `Controller` runs in Python.
+    Poly6 torques and the `Tracker` (up to poleforce.KNOTS knots) are compiled; any
+    other feedback `Controller` runs in Python.
     """
     lib = poleforce.library()
-    if lib is None or not isinstance(controls, Poly6Torques):
+    tracker = isinstance(controls, Tracker) and 0 < len(controls.knot_times_s) <= poleforce.KNOTS
+    if lib is None or not (isinstance(controls, Poly6Torques) or tracker):
         return None, None
     sc = su.scenario
     length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
@@ -332,9 +335,6 @@ def _compiled_callback(su: Setup, controls: Controls):
         inv_length=1.0 / length,
         moment_scale=length / stiffness,
         force_scale=stiffness / length**2,
-        ch=(ctypes.c_double * 7)(*controls.hand),
-        cs=(ctypes.c_double * 7)(*controls.shoulder),
-        cp=(ctypes.c_double * 7)(*controls.hip),
         c_min=poletable.C_OVER_L_MIN,
         c_max=poletable.C_OVER_L_MAX,
         q_min=table.q_min,
@@ -347,6 +347,20 @@ def _compiled_callback(su: Setup, controls: Controls):
         coefficients=coefficients,
         miss=ctypes.pointer(miss),
     )
+    if tracker:
+        c = controls
+        params.mode = poleforce.MODE_TRACKER
+        params.n_knots = len(c.knot_times_s)
+        for name, values in (("knots", c.knot_times_s), ("shoulder_ref", c.shoulder_ref_rad),
+                             ("hip_ref", c.hip_ref_rad), ("hand", c.hand_torque_Nm)):
+            if len(values) != params.n_knots:
+                return None, None  # let Python raise what it raises
+            getattr(params, name)[:params.n_knots] = [float(v) for v in values]
+        (params.kp2, params.kd2), (params.kp3, params.kd3) = c.shoulder_gains, c.hip_gains
+        params.lim1, params.lim2, params.lim3 = c.limits_Nm
+    else:
+        params.mode = poleforce.MODE_POLY6
+        params.ch[:], params.cs[:], params.cp[:] = controls.hand, controls.shoulder, controls.hip
     lib.mjv_set_params(ctypes.byref(params))  # copied: params need not outlive this call
     return lib.mjv_passive, miss
 

@@ -4,6 +4,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,10 +12,13 @@ from conftest import example_torques
 
 from mjvault import poleforce
 from mjvault import simulate as sim
-from mjvault.optimize.feedback import Tracker
+from mjvault.optimize import search
+from mjvault.optimize.job import load_job
+from mjvault.optimize.search import tracker_from_vector
 from mjvault.scenario import BENCHMARK
 from mjvault.torques import Poly6Torques
 
+BENCHMARK_TOML = Path(__file__).resolve().parents[1] / "optimize" / "benchmark.toml"
 HAVE_COMPILER = shutil.which(os.environ.get("CC", "cc").split()[0]) is not None
 needs_compiler = pytest.mark.skipif(not HAVE_COMPILER, reason="no C compiler")
 
@@ -89,12 +93,34 @@ def test_compiled_and_python_vaults_are_identical(monkeypatch):
     assert redone_released >= 1
 
 
-def test_feedback_control_runs_in_python(monkeypatch):
+@needs_compiler
+def test_compiled_and_python_tracker_vaults_are_identical(monkeypatch):
+    # The seed search's trackers: random references and hand torques on its knots.
+    settings = load_job(BENCHMARK_TOML).settings
+    rng = np.random.default_rng(3)
     calls = _python_calls(monkeypatch)
-    tracker = Tracker(knot_times_s=(0.0, 0.5, 1.0), shoulder_ref_rad=(0.0, 0.5, 1.0),
-                      hip_ref_rad=(0.0, 0.3, 0.6), hand_torque_Nm=(100.0, 100.0, 0.0))
-    res = sim.simulate(BENCHMARK.replace(max_time_s=0.3), tracker)
-    assert calls[0] == 4 * (len(res.trajectory["t_s"]) - 1)
+    for _ in range(12):
+        tracker = tracker_from_vector(rng.normal(0.0, 0.6, search._SEED_DIM), settings)
+        calls[0] = 0
+        compiled = sim.simulate(BENCHMARK, tracker)
+        assert calls[0] < 4 * (len(compiled.trajectory["t_s"]) - 1)  # not all in Python
+        with monkeypatch.context() as m:
+            m.setattr(poleforce, "library", lambda: None)
+            python = sim.simulate(BENCHMARK, tracker)
+        _same(compiled, python)
+
+
+class _Hold:
+    """A feedback controller the compiled callback does not know."""
+
+    def torques(self, t, qpos, qvel):
+        return (100.0, -50.0 * qpos[3], -50.0 * qpos[4])
+
+
+def test_other_feedback_controllers_run_in_python(monkeypatch):
+    calls = _python_calls(monkeypatch)
+    res = sim.simulate(BENCHMARK.replace(max_time_s=0.3), _Hold())
+    assert calls[0] >= 4 * (len(res.trajectory["t_s"]) - 1)
 
 
 def _backend_in_subprocess(env):

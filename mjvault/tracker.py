@@ -1,0 +1,56 @@
+"""A saturating PD tracker of joint-angle references: feedback control for finding vaults.
+
+Open-loop torques drive a chaotic triple pendulum: from zero torques the pole force
+folds the arms back over the head within 0.05 s. A feedback controller that tracks
+joint-angle references survives that; the optimiser uses it only to find complete
+vaults whose applied torques, fitted to poly6, seed the open-loop search
+(mjvault.optimize.feedback). `mjvault.simulate` runs it inside the compiled
+passive-force callback where there is one (mjvault.poleforce), with the same
+operations in the same order as `Tracker.torques`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Tracker:
+    """Joint torques T2, T3 = sat(Kp (ref − q) − Kd q̇); T1 open loop; all in N m.
+
+    References and the hand torque are piecewise linear over `knot_times_s`.
+    """
+
+    knot_times_s: tuple[float, ...]
+    shoulder_ref_rad: tuple[float, ...]
+    hip_ref_rad: tuple[float, ...]
+    hand_torque_Nm: tuple[float, ...]
+    shoulder_gains: tuple[float, float] = (2000.0, 150.0)
+    hip_gains: tuple[float, float] = (1500.0, 100.0)
+    limits_Nm: tuple[float, float, float] = (600.0, 500.0, 300.0)
+
+    def torques(self, t, qpos, qvel):
+        k = self.knot_times_s
+        t1 = _interp(t, k, self.hand_torque_Nm)
+        th = _interp(t, k, self.shoulder_ref_rad)
+        ps = _interp(t, k, self.hip_ref_rad)
+        kp2, kd2 = self.shoulder_gains
+        kp3, kd3 = self.hip_gains
+        l1, l2, l3 = self.limits_Nm
+        t2 = kp2 * (th - qpos[3]) - kd2 * qvel[3]
+        t3 = kp3 * (ps - qpos[4]) - kd3 * qvel[4]
+        return (_clip(t1, l1), _clip(t2, l2), _clip(t3, l3))
+
+
+def _clip(x, lim):
+    return lim if x > lim else (max(x, -lim))
+
+
+def _interp(t, knots, values):
+    if t <= knots[0]:
+        return values[0]
+    for i in range(1, len(knots)):
+        if t <= knots[i]:
+            w = (t - knots[i - 1]) / (knots[i] - knots[i - 1])
+            return values[i - 1] + w * (values[i] - values[i - 1])
+    return values[-1]
