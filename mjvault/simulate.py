@@ -89,6 +89,13 @@ def torques_at(controls: Controls, t, q, v) -> np.ndarray:
     return np.array([controls.torques(ti, qi, vi) for ti, qi, vi in zip(t, q, v)]).T.reshape(3, -1)
 
 
+def _pole_scales(sc: Scenario) -> tuple[float, float, float]:
+    """1 / L, the tip-moment scale L / B (μ = m L / B) and the force scale B / L²
+    (P = p B / L²): the same numbers for the Python and the compiled callback."""
+    length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
+    return 1.0 / length, length / stiffness, stiffness / length**2
+
+
 class _PoleForce:
     """The passive-force callback: pole force and joint torques at every stage.
 
@@ -106,9 +113,7 @@ class _PoleForce:
     def _make(self, su, controls, data):
         sc = su.scenario
         length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
-        inv_length = 1.0 / length
-        moment_scale = length / stiffness  # μ = m L / B
-        force_scale = stiffness / length**2  # P = p B / L²
+        inv_length, moment_scale, force_scale = _pole_scales(sc)
         l1 = su.segments.l1_m
         qpos, qvel, qfrc = data.qpos, data.qvel, data.qfrc_passive
         chordwise = poletable.table().chordwise_force
@@ -327,14 +332,14 @@ def _compiled_callback(su: Setup, controls: Controls):
     if lib is None or not (isinstance(controls, Poly6Torques) or tracker):
         return None, None
     sc = su.scenario
-    length, stiffness = sc.pole_length_m, sc.pole_stiffness_Nm2
+    inv_length, moment_scale, force_scale = _pole_scales(sc)
     table, valid, coefficients = _table_pointers()
     miss = ctypes.c_int(0)
     params = poleforce.Params(
         l1=su.segments.l1_m,
-        inv_length=1.0 / length,
-        moment_scale=length / stiffness,
-        force_scale=stiffness / length**2,
+        inv_length=inv_length,
+        moment_scale=moment_scale,
+        force_scale=force_scale,
         c_min=poletable.C_OVER_L_MIN,
         c_max=poletable.C_OVER_L_MAX,
         q_min=table.q_min,
