@@ -46,6 +46,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
+from mjvault import poleforce
 from mjvault.optimize.basis import NodeBasis
 from mjvault.optimize.job import Job, load_job
 from mjvault.optimize.problem import evaluate
@@ -267,6 +268,7 @@ def main():
         "load_average_end": load_end,
         "reference_vault_ms_start": speed_start,
         "reference_vault_ms_end": speed_end,
+        "pole_force_callback": poleforce.backend(),
         "seeds": [dataclasses.asdict(r) for r in seed_runs],
         "seeds_summary": summary(seed_runs),
         "guesses": [dataclasses.asdict(r) for r in guess_runs],
@@ -288,7 +290,7 @@ def main():
           f"{' (optimiser sources modified, ' + src['optimizer_sources_sha256'] + ')' if src['modified'] else ''}; "
           f"load average {load_start[0]:.2f} at start, {load_end[0]:.2f} at end "
           f"({os.cpu_count()} CPUs); reference vault {speed_start:.2f} ms at start, "
-          f"{speed_end:.2f} ms at end")
+          f"{speed_end:.2f} ms at end ({report['pole_force_callback']} pole-force callback)")
     print(summary_line("seeds", report["seeds_summary"]))
     if guess_runs:
         print(summary_line("initial guesses", report["guesses_summary"]))
