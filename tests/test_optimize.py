@@ -261,6 +261,11 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         # Shrinking to zero once the run has used screen + evaluations / 2 (120 here).
         positive = [a for a in allowances if a > 0.0]
         assert np.all(np.diff(positive) < 0.0) and allowances[-1] == 0.0
+        # Still no feasible vault at the end of its budget (screen + evaluations): the
+        # run goes on for `evaluations` more, once, then the polish tries.
+        run_evaluations = len(cmaes_rows) * job.settings.popsize
+        assert run_evaluations == screen + 2 * job.settings.evaluations
+        assert res.history[-1]["phase"] == "slsqp"
     else:
         assert math.isfinite(screen_rows[-1]["best_height_m"])
         assert first["generation"] == screen_rows[-1]["generation"] + 1

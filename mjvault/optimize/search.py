@@ -57,7 +57,7 @@ from mjvault.simulate import STEP_CHECK_HEIGHT_M, setup, simulate, step_check
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-CHECKPOINT_VERSION = 4
+CHECKPOINT_VERSION = 5
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 # A screen that lost the seed's vault — no feasible vault, and the least penalised one
@@ -234,6 +234,9 @@ class _Run:
     # The highest distinct vaults within adapters.RESTORE_VIOLATION of feasible
     # (height, x), highest first: further starts for the polish.
     candidates: list = dataclasses.field(default_factory=list)
+    # The open-loop run found no feasible vault in its budget and was given
+    # `evaluations` more (once).
+    extended: bool = False
 
     def allowance(self) -> float:
         k = self.es.evaluations
@@ -400,14 +403,32 @@ def _best_screen(runs) -> _Run:
 
 def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
     s = job.settings
-    budget = _budget(job, phase)
     if state.run is None:
         state.run = _new_run(job, state, phase)
     run = state.run
+    budget = _budget(job, phase) + (s.evaluations if run.extended else 0)
     es = run.es
     es.extend(budget)
     basis_phase = "seed" if phase == "seed" else "cmaes"
     rate_t0, rate_n0 = time.perf_counter(), evaluator.count
+    while True:
+        _cmaes_generations(job, state, evaluator, phase, basis_phase, budget, out_dir,
+                           progress, t_start, rate_t0, rate_n0)
+        if phase != "cmaes" or run.extended or state.best_feasible_x is not None:
+            return
+        # No feasible vault in the whole budget (a hard job, e.g. a lost screen searched
+        # again relaxed): the same run goes on for `evaluations` more, once.
+        run.extended = True
+        budget += s.evaluations
+        es.extend(budget)
+
+
+def _cmaes_generations(job, state, evaluator, phase, basis_phase, budget, out_dir, progress,
+                       t_start, rate_t0, rate_n0):
+    """Generations of state.run until its CMA-ES stops (budget or convergence)."""
+    s = job.settings
+    run = state.run
+    es = run.es
     while not es.stop():
         xs = es.ask()
         evals = evaluator(basis_phase, xs)
