@@ -15,7 +15,8 @@
    closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
    up to the seed's own are free at first, and the allowance shrinks to zero over
    the first half of the budget, so real vaults stay ahead until they are pulled
-   inside the bounds.
+   inside the bounds. A run that ends its budget without any feasible vault goes on
+   for `evaluations` more, once.
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
    smooth, where their maxima over time have kinks that stall it), from
