@@ -66,6 +66,7 @@ def setup(scenario: Scenario) -> Setup:
     seg = segments(scenario.body_mass_kg, scenario.body_height_m)
     model = build_model(seg, timestep_s=scenario.timestep_s, integrator=scenario.integrator)
     _check_no_passive_forces(model)
+    poleforce.library()  # compiled (or found) and loaded once, before any worker forks
     return Setup(scenario, seg, initial_state(scenario, seg), model, mujoco.MjData(model))
 
 
