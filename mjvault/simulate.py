@@ -329,8 +329,9 @@ def _compiled_callback(su: Setup, controls: Controls):
     other feedback `Controller` runs in Python.
     """
     lib = poleforce.library()
-    tracker = isinstance(controls, Tracker) and 0 < len(controls.knot_times_s) <= poleforce.KNOTS
-    if lib is None or not (isinstance(controls, Poly6Torques) or tracker):
+    # Exact types: a subclass may compute its torques differently.
+    tracker = type(controls) is Tracker and 0 < len(controls.knot_times_s) <= poleforce.KNOTS
+    if lib is None or not (type(controls) is Poly6Torques or tracker):
         return None, None
     sc = su.scenario
     inv_length, moment_scale, force_scale = _pole_scales(sc)
