@@ -117,9 +117,22 @@ class _Hold:
         return (100.0, -50.0 * qpos[3], -50.0 * qpos[4])
 
 
-def test_other_feedback_controllers_run_in_python(monkeypatch):
+class _LoudTracker(search.Tracker):
+    """A Tracker subclass with torques of its own: the compiled tracker would be wrong."""
+
+    def torques(self, t, qpos, qvel):
+        t1, t2, t3 = super().torques(t, qpos, qvel)
+        return (t1, 0.5 * t2, t3)
+
+
+@pytest.mark.parametrize("controller", [
+    _Hold(),
+    _LoudTracker(knot_times_s=(0.0, 1.0), shoulder_ref_rad=(0.0, 1.0), hip_ref_rad=(0.0, 0.5),
+                 hand_torque_Nm=(100.0, 0.0)),
+], ids=["other_controller", "tracker_subclass"])
+def test_other_feedback_controllers_run_in_python(monkeypatch, controller):
     calls = _python_calls(monkeypatch)
-    res = sim.simulate(BENCHMARK.replace(max_time_s=0.3), _Hold())
+    res = sim.simulate(BENCHMARK.replace(max_time_s=0.3), controller)
     assert calls[0] >= 4 * (len(res.trajectory["t_s"]) - 1)
 
 
