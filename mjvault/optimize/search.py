@@ -1,8 +1,8 @@
 """The optimisation of the 21 torque coefficients: seed → CMA-ES → SLSQP.
 
 1. **Seed** (no hand-made guess): CMA-ES over a saturating PD tracker's joint-angle
-   references and an open-loop hand torque (`feedback.Tracker`), scored like the real
-   problem. Its best vault's applied torques, fitted to poly6, start phase 2.
+   references and an open-loop hand torque (`mjvault.tracker.Tracker`), scored like
+   the real problem. Its best vault's applied torques, fitted to poly6, start phase 2.
 2. **CMA-ES** (pycma) on the open-loop poly6 torques in the node basis
    (`basis.NodeBasis`), constraints by a penalty of `penalty_m` metres per unit of
    summed normalised violation, which ranks feasible vaults by height. With
