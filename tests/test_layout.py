@@ -7,7 +7,7 @@ import mjvault
 
 PACKAGE = pathlib.Path(mjvault.__file__).resolve().parent
 CORE = ("anthropometry", "model", "elastica", "poletable", "kinematics", "initial", "crossing",
-        "simulate", "scenario", "torques", "result")
+        "simulate", "scenario", "torques", "result", "poleforce", "tracker")
 OUTER = ("mjvault.optimize", "mjvault.io", "mjvault.plots", "mjvault.render",
          "mjvault.cli", "mjvault.rundir", "mjvault.config", "mjvault.validate",
          "matplotlib", "imageio", "cma")
