@@ -10,10 +10,10 @@ step is integrated again with the Python callback, which solves the elastica.
 
 The library is compiled once per machine with the C compiler (`$CC`, else `cc`) into
 the user's cache (`$MJVAULT_CACHE_DIR`, else `$XDG_CACHE_HOME/mjvault`, else
-`~/.cache/mjvault`), named by a hash of the source, the compiler command and the MuJoCo
-version, and written atomically, so that worker processes can race for it. With no
-compiler, or with `MJVAULT_COMPILED=0`, everything runs in Python: slower, not
-different. `backend()` says which one runs.
+`~/.cache/mjvault`), named by a hash of the source, the compiler command, the MuJoCo
+version and the platform, and written atomically, so that worker processes can race
+for it. With no compiler, or with `MJVAULT_COMPILED=0`, everything runs in Python:
+slower, not different. `backend()` says which one runs.
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ import functools
 import hashlib
 import os
 import pathlib
+import platform
 import shlex
 import subprocess
+import sys
 import tempfile
 
 import mujoco
@@ -90,8 +92,10 @@ def _compile() -> pathlib.Path:
     """The compiled library's path, compiling it first if needed (raises on failure)."""
     source = SOURCE.read_bytes()
     command = _command()
+    # A cache shared between machines (a network home) may serve other architectures.
     key = hashlib.sha256(
         source + "\0".join(command).encode() + mujoco.__version__.encode()
+        + f"{sys.platform}-{platform.machine()}".encode()
     ).hexdigest()[:16]
     directory = _cache_dir()
     target = directory / f"poleforce-{key}.so"
