@@ -20,6 +20,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
+import numpy as np
 
 from mjvault import elastica, poleforce, poletable
 from mjvault.scenario import BENCHMARK
@@ -106,7 +107,8 @@ def main():
         finally:
             poleforce.library = compiled
         same = python.height_m == res.height_m and all(
-            (python.trajectory[k] == res.trajectory[k]).all() for k in res.trajectory)
+            np.array_equal(python.trajectory[k], res.trajectory[k], equal_nan=True)
+            for k in res.trajectory)
         print(f"the same vault, Python callback      {python_best * 1e3:8.3f} ms "
               f"({python_best / vault_best:.2f}x the compiled; identical: {same})")
 

@@ -107,6 +107,12 @@ class PolishResult:
     restored: int = 0  # improvements that came from feasibility restoration
 
 
+def distinct(x, others, distance: float) -> bool:
+    """Whether x differs from every point of `others` by at least `distance` in some
+    coordinate (max-norm)."""
+    return all(np.max(np.abs(x - y)) >= distance for y in others)
+
+
 class _Exhausted(Exception):
     """The evaluation budget would be exceeded by the next batch."""
 
@@ -117,21 +123,20 @@ class _Cache:
     def __init__(self, batch, max_evaluations: int | None):
         self.batch = batch
         self.max_evaluations = max_evaluations
+        # In evaluation order (dicts keep insertion order).
         self.values: dict[bytes, tuple[float, np.ndarray, float]] = {}
-        self.order: list[bytes] = []
 
     def get(self, points):
-        todo = []
+        todo: dict[bytes, np.ndarray] = {}
         for p in points:
-            if p.tobytes() not in self.values and all(p.tobytes() != q.tobytes() for q in todo):
-                todo.append(p)
+            if p.tobytes() not in self.values:
+                todo.setdefault(p.tobytes(), p)
         if self.max_evaluations is not None and len(self.values) + len(todo) > self.max_evaluations:
             raise _Exhausted
-        for p, value in zip(todo, self.batch(todo) if todo else ()):
+        for key, value in zip(todo, self.batch(list(todo.values())) if todo else ()):
             f, g = float(value[0]), np.asarray(value[1], dtype=float)
             violation = float(value[2]) if len(value) > 2 else float(np.max(g, initial=-math.inf))
-            self.values[p.tobytes()] = (f, g, violation)
-            self.order.append(p.tobytes())
+            self.values[key] = (f, g, violation)
         return [self.values[p.tobytes()] for p in points]
 
     def around(self, x, fd_step):
@@ -233,15 +238,16 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
     best_f = cache.get([x0])[0][0]
     best_x, restored, runs = x0, 0, 0
     for _ in range(rounds if maxiter > 0 else 0):
-        seen = len(cache.order)
+        seen = len(cache.values)
         round_start_f = best_f
         runs += 1
         _slsqp(cache, best_x, maxiter, fd_step)
-        for key in cache.order[seen:]:
+        visited = list(cache.values)[seen:]
+        for key in visited:
             f, _, violation = cache.values[key]
             if violation <= feasibility_tol and f < best_f:
                 best_x, best_f = np.frombuffer(key, dtype=float).copy(), f
-        near = sorted((cache.values[k][0], k) for k in cache.order[seen:]
+        near = sorted((cache.values[k][0], k) for k in visited
                       if feasibility_tol < cache.values[k][2] <= RESTORE_VIOLATION
                       and cache.values[k][0] < best_f)
         tried: list[np.ndarray] = []
@@ -251,7 +257,7 @@ def slsqp_polish(batch, x0, *, maxiter: int, feasibility_tol: float,
             if f >= best_f:  # no longer above the best (an earlier candidate got there)
                 continue
             x = np.frombuffer(key, dtype=float).copy()
-            if any(np.max(np.abs(x - y)) < _DISTINCT for y in tried):
+            if not distinct(x, tried, _DISTINCT):
                 continue
             tried.append(x)
             try:

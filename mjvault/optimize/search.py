@@ -164,7 +164,7 @@ def _polish_in_worker(task):
         return [(-e.height_m, e.path_g, e.max_violation) for e in evals]
 
     x0 = np.asarray(x0, dtype=float)
-    f0, _, violation = batch([x0])[0]
+    _, _, violation = batch([x0])[0]
     if violation > constraints.FEASIBILITY_TOL:
         found = adapters.restore_feasibility(batch, x0, feasibility_tol=constraints.FEASIBILITY_TOL)
         if found is None:
@@ -407,30 +407,11 @@ def _run_cmaes(job, state, evaluator, phase, out_dir, progress, t_start):
     if state.run is None:
         state.run = _new_run(job, state, phase)
     run = state.run
-    budget = _budget(job, phase) + (s.evaluations if run.extended else 0)
     es = run.es
-    es.extend(budget)
+    es.extend(_budget(job, phase) + (s.evaluations if run.extended else 0))
     basis_phase = "seed" if phase == "seed" else "cmaes"
     rate_t0, rate_n0 = time.perf_counter(), evaluator.count
-    while True:
-        _cmaes_generations(job, state, evaluator, phase, basis_phase, budget, out_dir,
-                           progress, t_start, rate_t0, rate_n0)
-        if phase != "cmaes" or run.extended or state.best_feasible_x is not None:
-            return
-        # No feasible vault in the whole budget (a hard job, e.g. a lost screen searched
-        # again relaxed): the same run goes on for `evaluations` more, once.
-        run.extended = True
-        budget += s.evaluations
-        es.extend(budget)
-
-
-def _cmaes_generations(job, state, evaluator, phase, basis_phase, budget, out_dir, progress,
-                       t_start, rate_t0, rate_n0):
-    """Generations of state.run until its CMA-ES stops (budget or convergence)."""
-    s = job.settings
-    run = state.run
-    es = run.es
-    while not es.stop():
+    while not es.stop() or _extend(job, state, phase):
         xs = es.ask()
         evals = evaluator(basis_phase, xs)
         allowance = run.allowance()
@@ -465,8 +446,20 @@ def _cmaes_generations(job, state, evaluator, phase, basis_phase, budget, out_di
         _checkpoint(out_dir, state, t_start)
         if progress is not None:
             rate = (evaluator.count - rate_n0) / max(time.perf_counter() - rate_t0, 1e-9)
-            left = max(budget - es.evaluations, 0)
+            left = max(es.max_evaluations - es.evaluations, 0)
             progress(_progress_line(state, es.generation, left, rate))
+
+
+def _extend(job, state, phase) -> bool:
+    """Whether the open-loop run, stopped, goes on: a run that ended its budget without
+    any feasible vault (a hard job, e.g. a lost screen searched again relaxed) is given
+    `evaluations` more, once."""
+    run = state.run
+    if phase != "cmaes" or run.extended or state.best_feasible_x is not None:
+        return False
+    run.extended = True
+    run.es.extend(run.es.max_evaluations + job.settings.evaluations)
+    return not run.es.stop()
 
 
 def _note_candidate(run: _Run, e: Evaluation, x):
@@ -506,7 +499,7 @@ def _polish_starts(job, state) -> list[np.ndarray]:
     for _, x in (state.run.candidates if state.run is not None else ()):
         if len(starts) >= job.settings.polish_starts:
             break
-        if all(np.max(np.abs(x - y)) >= _CANDIDATE_DISTINCT for y in starts):
+        if adapters.distinct(x, starts, _CANDIDATE_DISTINCT):
             starts.append(x)
     return starts
 
