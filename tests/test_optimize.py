@@ -239,12 +239,13 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
 def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         bar_x_min_m, screen, restarted, easy_job_file):
     # A bar window 5-9 m past the box admits no vault, and every vault misses it by
-    # more than its width: the screen has lost, so the open-loop search starts again
-    # from the seed (a new CMA-ES run: generation 1, sigma0 / 3) with the seed's summed
+    # more than its width: the screen has lost, and so do the `restarts` further seeds
+    # tried one after another; so the open-loop search starts again from the best
+    # seed (a new CMA-ES run: generation 1, sigma0 / 3) with the seed's summed
     # violation as its first allowance, shrinking from there. With the easy window
-    # the screen finds a feasible vault and its run goes on unrelaxed.
-    job = load_job(easy_job_file).replace_settings(starts=1, screen_evaluations=screen,
-                                                   evaluations=48)
+    # the first screen finds a feasible vault and its run goes on unrelaxed.
+    job = load_job(easy_job_file).replace_settings(starts=1, restarts=2,
+                                                   screen_evaluations=screen, evaluations=48)
     job = dataclasses.replace(job, bounds=dataclasses.replace(
         job.bounds, bar_x_min_m=bar_x_min_m, bar_x_max_m=bar_x_min_m + 4.0))
     res = optimize(job)
@@ -252,6 +253,8 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
     cmaes_rows = [r for r in res.history if r["phase"] == "cmaes"]
     first = cmaes_rows[0]
     assert screen_rows and all(r["allowance"] == 0.0 for r in screen_rows)
+    seeds_screened = sorted({r["start"] for r in screen_rows})
+    assert seeds_screened == ([0, 1, 2] if restarted else [0])
     if restarted:
         assert not res.feasible and all(math.isnan(r["best_height_m"]) for r in screen_rows)
         assert first["generation"] == 1
@@ -270,6 +273,19 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         assert math.isfinite(screen_rows[-1]["best_height_m"])
         assert first["generation"] == screen_rows[-1]["generation"] + 1
         assert all(r["allowance"] == 0.0 for r in cmaes_rows)
+
+
+def test_a_lost_screen_of_a_given_initial_guess_is_not_restarted_from_new_seeds(easy_job_file):
+    # The robustness test starts from its guess alone: a lost screen goes straight to
+    # the relaxed search of that guess, never to a feedback-tracker seed.
+    job = load_job(easy_job_file).replace_settings(starts=1, restarts=2, screen_evaluations=96,
+                                                   evaluations=48, slsqp_iterations=0)
+    job = dataclasses.replace(job, bounds=dataclasses.replace(job.bounds, bar_x_min_m=5.0,
+                                                              bar_x_max_m=9.0))
+    res = optimize(job, initial_torques=Poly6Torques())
+    assert {r["phase"] for r in res.history} == {"screen", "cmaes"}
+    assert {r["start"] for r in res.history if r["phase"] == "screen"} == {0}
+    assert [r for r in res.history if r["phase"] == "cmaes"][0]["allowance"] > 0.0
 
 
 # --- SIGKILL and resume ---------------------------------------------------------------

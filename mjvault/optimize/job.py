@@ -34,6 +34,7 @@ class Settings:
     workers: int = 2
     popsize: int = 32
     starts: int = 1  # independent seeds, each screened by a short open-loop CMA-ES
+    restarts: int = 2  # more seeds, one at a time, while every screen has lost its vault
     seed_evaluations: int = 2000  # per start: feedback-tracker phase (a complete vault)
     seed_sigma0: float = 0.6
     screen_evaluations: int = 1000  # per start: open-loop CMA-ES from the fitted seed
@@ -47,7 +48,7 @@ class Settings:
     slsqp_evaluations: int = 1200  # per polish start
 
     def __post_init__(self):
-        ints = ("seed", "workers", "popsize", "starts", "seed_evaluations",
+        ints = ("seed", "workers", "popsize", "starts", "restarts", "seed_evaluations",
                 "screen_evaluations", "evaluations", "polish_starts", "slsqp_iterations",
                 "slsqp_rounds", "slsqp_evaluations")
         for f in dataclasses.fields(self):
@@ -60,7 +61,8 @@ class Settings:
                 if int(value) != value:
                     raise ConfigError(f"optimizer.{f.name}", f"must be an integer, got {value!r}")
                 object.__setattr__(self, f.name, int(value))
-        for name, lo in (("workers", 1), ("popsize", 4), ("starts", 1), ("seed_evaluations", 1),
+        for name, lo in (("workers", 1), ("popsize", 4), ("starts", 1), ("restarts", 0),
+                         ("seed_evaluations", 1),
                          ("screen_evaluations", 1), ("evaluations", 0), ("slsqp_iterations", 0),
                          ("polish_starts", 1), ("slsqp_rounds", 1), ("slsqp_evaluations", 1),
                          ("seed", 0)):

@@ -11,8 +11,11 @@
    feasible vault and the best vault of its last generation misses a constraint by
    its whole bound, the population has lost the seed's vault: not vaulting at all
    (a pole that straightens at once) keeps every torque and power bound, so a seed
-   far outside the bounds can rank below it. That start is then searched again,
-   closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
+   far outside the bounds can rank below it. Up to `restarts` more seeds are then
+   searched and screened, one at a time, until a screen keeps its vault (off the
+   benchmark the tracker itself, or the open-loop fit of its vault, often fails for
+   one seed and not for another: docs/RESULTS.md). If every screen lost, the best
+   start is searched again, closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
    up to the seed's own are free at first, and the allowance shrinks to zero over
    the first half of the budget, so real vaults stay ahead until they are pulled
    inside the bounds. A run that ends its budget without any feasible vault goes on
@@ -58,7 +61,7 @@ from mjvault.simulate import STEP_CHECK_HEIGHT_M, setup, simulate, step_check
 from mjvault.torques import Poly6Torques
 
 CHECKPOINT_FILE = "checkpoint.pkl"
-CHECKPOINT_VERSION = 5
+CHECKPOINT_VERSION = 6
 _SEED_KNOTS = 8
 _SEED_DIM = 3 * _SEED_KNOTS - 2  # shoulder and hip references start at 0
 # A screen that lost the seed's vault — no feasible vault, and the least penalised one
@@ -254,6 +257,9 @@ class _State:
     run: _Run | None = None  # the CMA-ES run in progress
     screened: list = dataclasses.field(default_factory=list)  # finished screens (_Run)
     seed_torques: Poly6Torques | None = None
+    # Whether more seeds may follow lost screens (not from a given initial guess, which
+    # is the only start).
+    restartable: bool = True
     best_feasible_x: np.ndarray | None = None  # over everything open-loop so far
     best_feasible_h: float = -math.inf
     evaluations: int = 0
@@ -312,7 +318,7 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
         state = _load(out_dir, digest)
     elif initial_torques is not None:
         state = _State(digest, phase="screen", start=job.settings.starts - 1,
-                       seed_torques=initial_torques)
+                       seed_torques=initial_torques, restartable=False)
     else:
         state = _State(digest)
     evaluator = _Evaluator(job)
@@ -329,7 +335,7 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 _run_cmaes(job, state, evaluator, "screen", out_dir, progress, t_start)
                 state.screened.append(state.run)
                 state.start += 1
-                state.phase = "seed" if state.start < s.starts else "cmaes"
+                state.phase = "seed" if _another_start(job, state) else "cmaes"
                 state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
                 if state.run is not None and _lost(state.run):
                     # The population lost the seed's complete vault for vaults that
@@ -385,6 +391,16 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
         run.allowance0 = allowance
         run.relax_evaluations = round(s.screen_evaluations + _RELAX_FRACTION * s.evaluations)
     return run
+
+
+def _another_start(job: Job, state: _State) -> bool:
+    """Whether a further seed is searched: the first `starts` always are; then up to
+    `restarts` more, one at a time, while the best screen so far has lost its vault."""
+    s = job.settings
+    if state.start < s.starts:
+        return True
+    return (state.restartable and state.start < s.starts + s.restarts
+            and _lost(_best_screen(state.screened)))
 
 
 def _lost(run: _Run) -> bool:
