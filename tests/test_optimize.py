@@ -269,6 +269,12 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         run_evaluations = len(cmaes_rows) * job.settings.popsize
         assert run_evaluations == screen + 2 * job.settings.evaluations
         assert res.history[-1]["phase"] == "slsqp"
+        # No further seed kept its vault: the search went on exactly as without them.
+        alone = optimize(job.replace_settings(restarts=0))
+        assert res.height_m == alone.height_m
+        assert res.torques == alone.torques
+        assert ([r["best_penalised_m"] for r in cmaes_rows]
+                == [r["best_penalised_m"] for r in alone.history if r["phase"] == "cmaes"])
     else:
         assert math.isfinite(screen_rows[-1]["best_height_m"])
         assert first["generation"] == screen_rows[-1]["generation"] + 1

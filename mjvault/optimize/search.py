@@ -14,11 +14,12 @@
    far outside the bounds can rank below it. Up to `restarts` more seeds are then
    searched and screened, one at a time, until a screen keeps its vault (off the
    benchmark the tracker itself, or the open-loop fit of its vault, often fails for
-   one seed and not for another: docs/RESULTS.md). If every screen lost, the best
-   start is searched again, closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
-   up to the seed's own are free at first, and the allowance shrinks to zero over
-   the first half of the budget, so real vaults stay ahead until they are pulled
-   inside the bounds. A run that ends its budget without any feasible vault goes on
+   one seed and not for another: docs/RESULTS.md). If every screen lost, the search
+   goes on as it would have without those seeds: the best of the first `starts` is
+   searched again, closer (sigma0 / 3) and with a relaxed penalty (ε-constrained):
+   summed violations up to the seed's own are free at first, and the allowance
+   shrinks to zero over the first half of the budget, so real vaults stay ahead until
+   they are pulled inside the bounds. A run that ends its budget without any feasible vault goes on
    for `evaluations` more, once.
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
@@ -339,11 +340,15 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
                 if state.run is not None and _lost(state.run):
                     # The population lost the seed's complete vault for vaults that
-                    # never reach the bar; search that start again, relaxed.
-                    start = evaluator("cmaes", [state.run.start_x])[0]
+                    # never reach the bar, and no further seed kept its own: go on as
+                    # without them, searching the best of the first `starts` again,
+                    # relaxed (so the restarts never make a run worse).
+                    lost = _best_screen(state.screened[:s.starts])
+                    start = evaluator("cmaes", [lost.start_x])[0]
                     state.evaluations += 1
-                    state.run = _new_run(job, state, "screen", fallback_from=state.run,
-                                         allowance=adapters.summed_violation(list(start.g.values())))
+                    state.run = _new_run(job, state, "screen", fallback_from=lost,
+                                         allowance=adapters.summed_violation(list(start.g.values())),
+                                         seed_index=s.starts)
             _checkpoint(out_dir, state, t_start)
         if state.phase == "cmaes":
             _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
@@ -370,10 +375,12 @@ def _budget(job: Job, phase: str) -> int:
 
 
 def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
-             allowance: float = 0.0) -> _Run:
+             allowance: float = 0.0, seed_index: int | None = None) -> _Run:
     """A CMA-ES run for `phase`; fallback_from: search that run's start again, relaxed
-    by `allowance` (summed violation) at first."""
+    by `allowance` (summed violation) at first. seed_index: the start whose CMA-ES
+    seeds it draws (default: the current one)."""
     s = job.settings
+    index = state.start if seed_index is None else seed_index
     if phase == "seed":
         x0 = np.zeros(_SEED_DIM)
     elif fallback_from is not None:
@@ -384,7 +391,7 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
     if fallback_from is not None:
         sigma *= _FALLBACK_SIGMA
     offset = 2 if fallback_from is not None else int(phase == "screen")
-    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + offset,
+    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * index + offset,
                         popsize=s.popsize, max_evaluations=_budget(job, phase))
     run = _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
     if fallback_from is not None:
