@@ -528,6 +528,23 @@ def test_takeoff_energy_bound_in_a_job_file(tmp_path, line, expected):
     assert load_job(BENCHMARK_TOML).bounds.takeoff_energy_excess_J is None  # as in the thesis
 
 
+@pytest.mark.parametrize("line, expected", [
+    ("restarts = 0", 0),
+    ("restarts = 3", 3),
+    ("restarts = -1", "optimizer.restarts: must be ≥ 0, got -1"),
+    ("restarts = 1.5", "optimizer.restarts: must be an integer, got 1.5"),
+])
+def test_restarts_in_a_job_file(tmp_path, line, expected):
+    path = tmp_path / "job.toml"
+    path.write_text(f'[scenario]\nbase = "benchmark"\n\n[optimizer]\n{line}\n', encoding="utf-8")
+    if isinstance(expected, str):
+        with pytest.raises(ConfigError, match=expected):
+            load_job(path)
+    else:
+        assert load_job(path).settings.restarts == expected
+    assert load_job(BENCHMARK_TOML).settings.restarts == 2
+
+
 # --- the benchmark job itself -----------------------------------------------------------------
 
 @pytest.mark.slow
