@@ -179,6 +179,22 @@ def test_without_a_feasible_vault_the_polish_starts_from_the_least_penalised_one
     np.testing.assert_array_equal(starts[1], least + 0.1)
 
 
+@pytest.mark.parametrize("kept, restarts_left, phase", [
+    (True, 1, "cmaes"), (True, 0, "cmaes"), (False, 1, "seed"), (False, 0, "slsqp")])
+def test_a_further_seed_continues_if_its_screen_kept_its_vault(kept, restarts_left, phase):
+    job = load_job(BENCHMARK_TOML).replace_settings(starts=1, restarts=2)
+    first = search._Run(es=None, best_x=np.zeros(21))
+    screen = search._Run(es=None, best_x=np.ones(21), best_f=-9.0,  # less penalised
+                         last_violation=0.5 if kept else 2.0)
+    state = search._State("digest", phase="screen", start=3 - restarts_left, run=screen,
+                          failed=first)
+    search._after_restart_screen(job, state)
+    assert state.phase == phase
+    # Kept: its run continues. Lost, none left: the first run is polished, as without
+    # further seeds, even where the lost screen's best point ranks higher.
+    assert state.run is {"cmaes": screen, "seed": None, "slsqp": first}[phase]
+
+
 def test_the_choice_is_the_highest_vault_whose_height_is_converged_at_its_step(monkeypatch):
     job = load_job(BENCHMARK_TOML)
     xa, xb, xc = (np.full(21, v) for v in (0.1, 0.2, 0.3))
@@ -239,11 +255,12 @@ def test_tiny_optimisation_is_the_same_whatever_the_number_of_workers(easy, easy
 def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         bar_x_min_m, screen, restarted, easy_job_file):
     # A bar window 5-9 m past the box admits no vault, and every vault misses it by
-    # more than its width: the screen has lost, and so do the `restarts` further seeds
-    # tried one after another; so the open-loop search starts again from the best
-    # seed (a new CMA-ES run: generation 1, sigma0 / 3) with the seed's summed
-    # violation as its first allowance, shrinking from there. With the easy window
-    # the first screen finds a feasible vault and its run goes on unrelaxed.
+    # more than its width: the screen has lost, so the open-loop search starts again
+    # from the seed (a new CMA-ES run: generation 1, sigma0 / 3) with the seed's summed
+    # violation as its first allowance, shrinking from there. It ends with no feasible
+    # vault, so the `restarts` further seeds are tried; their screens lose too, and
+    # the polish starts from the first run. With the easy window the screen finds a
+    # feasible vault, its run goes on unrelaxed, and no further seed is tried.
     job = load_job(easy_job_file).replace_settings(starts=1, restarts=2,
                                                    screen_evaluations=screen, evaluations=48)
     job = dataclasses.replace(job, bounds=dataclasses.replace(
@@ -269,7 +286,7 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         run_evaluations = len(cmaes_rows) * job.settings.popsize
         assert run_evaluations == screen + 2 * job.settings.evaluations
         assert res.history[-1]["phase"] == "slsqp"
-        # No further seed kept its vault: the search went on exactly as without them.
+        # No further seed kept its vault: the result is exactly that without them.
         alone = optimize(job.replace_settings(restarts=0))
         assert res.height_m == alone.height_m
         assert res.torques == alone.torques
@@ -281,9 +298,10 @@ def test_a_screen_without_a_feasible_vault_is_searched_again_relaxed(
         assert all(r["allowance"] == 0.0 for r in cmaes_rows)
 
 
-def test_a_lost_screen_of_a_given_initial_guess_is_not_restarted_from_new_seeds(easy_job_file):
-    # The robustness test starts from its guess alone: a lost screen goes straight to
-    # the relaxed search of that guess, never to a feedback-tracker seed.
+def test_a_failed_search_from_a_given_initial_guess_is_not_restarted_from_new_seeds(
+        easy_job_file):
+    # The robustness test starts from its guess alone: a search from it that finds no
+    # feasible vault is polished as it is, never replaced by a feedback-tracker seed.
     job = load_job(easy_job_file).replace_settings(starts=1, restarts=2, screen_evaluations=96,
                                                    evaluations=48, slsqp_iterations=0)
     job = dataclasses.replace(job, bounds=dataclasses.replace(job.bounds, bar_x_min_m=5.0,

@@ -11,16 +11,17 @@
    feasible vault and the best vault of its last generation misses a constraint by
    its whole bound, the population has lost the seed's vault: not vaulting at all
    (a pole that straightens at once) keeps every torque and power bound, so a seed
-   far outside the bounds can rank below it. Up to `restarts` more seeds are then
-   searched and screened, one at a time, until a screen keeps its vault (off the
-   benchmark the tracker itself, or the open-loop fit of its vault, often fails for
-   one seed and not for another: docs/RESULTS.md). If every screen lost, the search
-   goes on as it would have without those seeds: the best of the first `starts` is
-   searched again, closer (sigma0 / 3) and with a relaxed penalty (ε-constrained):
-   summed violations up to the seed's own are free at first, and the allowance
-   shrinks to zero over the first half of the budget, so real vaults stay ahead until
-   they are pulled inside the bounds. A run that ends its budget without any feasible vault goes on
-   for `evaluations` more, once.
+   far outside the bounds can rank below it. That start is then searched again,
+   closer (sigma0 / 3) and with a relaxed penalty (ε-constrained): summed violations
+   up to the seed's own are free at first, and the allowance shrinks to zero over
+   the first half of the budget, so real vaults stay ahead until they are pulled
+   inside the bounds. A run that ends its budget without any feasible vault goes on
+   for `evaluations` more, once. If it still has none, up to `restarts` further seeds
+   are tried, one at a time (off the benchmark the tracker, or the open-loop fit of its
+   vault, often fails for one seed and not for another: docs/RESULTS.md). A further
+   seed whose screen keeps its vault continues for `evaluations` more (not extended);
+   one that loses it gives way to the next. If none finds a feasible vault, the polish
+   starts from the first run, exactly as without them.
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
    smooth, where their maxima over time have kinks that stall it), from
@@ -258,9 +259,12 @@ class _State:
     run: _Run | None = None  # the CMA-ES run in progress
     screened: list = dataclasses.field(default_factory=list)  # finished screens (_Run)
     seed_torques: Poly6Torques | None = None
-    # Whether more seeds may follow lost screens (not from a given initial guess, which
-    # is the only start).
+    # Whether further seeds may follow a search that found no feasible vault (not
+    # from a given initial guess, which is the only start).
     restartable: bool = True
+    # The first open-loop run that ended without a feasible vault, while further
+    # seeds are tried (polished if none of them finds one).
+    failed: _Run | None = None
     best_feasible_x: np.ndarray | None = None  # over everything open-loop so far
     best_feasible_h: float = -math.inf
     evaluations: int = 0
@@ -326,37 +330,44 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
     t_start = time.perf_counter() - state.wall_s
     s = job.settings
     try:
-        while state.phase in ("seed", "screen"):
+        while state.phase != "done":
             if state.phase == "seed":
                 _run_cmaes(job, state, evaluator, "seed", out_dir, progress, t_start)
                 state.seed_torques = _fit_seed(job, state)
                 state.evaluations += 1
                 state.phase, state.run = "screen", None
-            else:
+            elif state.phase == "screen":
                 _run_cmaes(job, state, evaluator, "screen", out_dir, progress, t_start)
                 state.screened.append(state.run)
                 state.start += 1
-                state.phase = "seed" if _another_start(job, state) else "cmaes"
-                state.run = _best_screen(state.screened) if state.phase == "cmaes" else None
-                if state.run is not None and _lost(state.run):
-                    # The population lost the seed's complete vault for vaults that
-                    # never reach the bar, and no further seed kept its own: go on as
-                    # without them, searching the best of the first `starts` again,
-                    # relaxed (so the restarts never make a run worse).
-                    lost = _best_screen(state.screened[:s.starts])
-                    start = evaluator("cmaes", [lost.start_x])[0]
-                    state.evaluations += 1
-                    state.run = _new_run(job, state, "screen", fallback_from=lost,
-                                         allowance=adapters.summed_violation(list(start.g.values())),
-                                         seed_index=s.starts)
-            _checkpoint(out_dir, state, t_start)
-        if state.phase == "cmaes":
-            _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
-            state.phase = "slsqp"
-            _checkpoint(out_dir, state, t_start)
-        if state.phase == "slsqp":
-            _run_slsqp(job, state, evaluator, progress, t_start)
-            state.phase = "done"
+                if state.failed is not None:
+                    _after_restart_screen(job, state)
+                elif state.start < s.starts:
+                    state.phase, state.run = "seed", None
+                else:
+                    state.phase, state.run = "cmaes", _best_screen(state.screened)
+                    if _lost(state.run):
+                        # The population lost the seed's complete vault for vaults that
+                        # never reach the bar; search that start again, relaxed.
+                        start = evaluator("cmaes", [state.run.start_x])[0]
+                        state.evaluations += 1
+                        state.run = _new_run(job, state, "screen", fallback_from=state.run,
+                                             allowance=adapters.summed_violation(list(start.g.values())))
+            elif state.phase == "cmaes":
+                _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
+                if state.best_feasible_x is None:
+                    # No feasible vault: try a further seed; if none finds one, polish
+                    # the first run's least penalised vault, as without them.
+                    state.failed = state.failed or state.run
+                    if _may_restart(job, state):
+                        state.phase, state.run = "seed", None
+                    else:
+                        state.phase, state.run = "slsqp", state.failed
+                else:
+                    state.phase = "slsqp"
+            else:
+                _run_slsqp(job, state, evaluator, progress, t_start)
+                state.phase = "done"
             _checkpoint(out_dir, state, t_start)
     finally:
         evaluator.close()
@@ -375,12 +386,10 @@ def _budget(job: Job, phase: str) -> int:
 
 
 def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
-             allowance: float = 0.0, seed_index: int | None = None) -> _Run:
+             allowance: float = 0.0) -> _Run:
     """A CMA-ES run for `phase`; fallback_from: search that run's start again, relaxed
-    by `allowance` (summed violation) at first. seed_index: the start whose CMA-ES
-    seeds it draws (default: the current one)."""
+    by `allowance` (summed violation) at first."""
     s = job.settings
-    index = state.start if seed_index is None else seed_index
     if phase == "seed":
         x0 = np.zeros(_SEED_DIM)
     elif fallback_from is not None:
@@ -391,7 +400,7 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
     if fallback_from is not None:
         sigma *= _FALLBACK_SIGMA
     offset = 2 if fallback_from is not None else int(phase == "screen")
-    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * index + offset,
+    es = adapters.CMAES(x0, sigma, seed=s.seed + 1000 * state.start + offset,
                         popsize=s.popsize, max_evaluations=_budget(job, phase))
     run = _Run(es, np.asarray(x0, dtype=float), start_x=np.asarray(x0, dtype=float))
     if fallback_from is not None:
@@ -400,14 +409,20 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
     return run
 
 
-def _another_start(job: Job, state: _State) -> bool:
-    """Whether a further seed is searched: the first `starts` always are; then up to
-    `restarts` more, one at a time, while the best screen so far has lost its vault."""
-    s = job.settings
-    if state.start < s.starts:
-        return True
-    return (state.restartable and state.start < s.starts + s.restarts
-            and _lost(_best_screen(state.screened)))
+def _may_restart(job: Job, state: _State) -> bool:
+    """Whether a further seed may be tried (up to `restarts` beyond the `starts`)."""
+    return state.restartable and state.start < job.settings.starts + job.settings.restarts
+
+
+def _after_restart_screen(job: Job, state: _State):
+    """A further seed's screen: continue it if it kept its vault, else try the next
+    seed, else polish the first run, as without further seeds."""
+    if not _lost(state.run):
+        state.phase = "cmaes"
+    elif _may_restart(job, state):
+        state.phase, state.run = "seed", None
+    else:
+        state.phase, state.run = "slsqp", state.failed
 
 
 def _lost(run: _Run) -> bool:
@@ -478,7 +493,8 @@ def _extend(job, state, phase) -> bool:
     any feasible vault (a hard job, e.g. a lost screen searched again relaxed) is given
     `evaluations` more, once."""
     run = state.run
-    if phase != "cmaes" or run.extended or state.best_feasible_x is not None:
+    if (phase != "cmaes" or run.extended or state.best_feasible_x is not None
+            or state.failed is not None):  # not a further seed's run
         return False
     run.extended = True
     run.es.extend(run.es.max_evaluations + job.settings.evaluations)
