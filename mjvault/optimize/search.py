@@ -19,8 +19,8 @@
    for `evaluations` more, once. If it still has none, up to `restarts` further seeds
    are tried, one at a time (off the benchmark the tracker, or the open-loop fit of its
    vault, often fails for one seed and not for another: docs/RESULTS.md). A further
-   seed whose screen keeps its vault continues for `evaluations` more (not extended);
-   one that loses it gives way to the next. If none finds a feasible vault, the polish
+   seed whose screen keeps its vault continues for `evaluations` more (and, without a
+   feasible vault, once more); one that loses it gives way to the next. If none finds a feasible vault, the polish
    starts from the first run, exactly as without them.
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
@@ -493,8 +493,7 @@ def _extend(job, state, phase) -> bool:
     any feasible vault (a hard job, e.g. a lost screen searched again relaxed) is given
     `evaluations` more, once."""
     run = state.run
-    if (phase != "cmaes" or run.extended or state.best_feasible_x is not None
-            or state.failed is not None):  # not a further seed's run
+    if phase != "cmaes" or run.extended or state.best_feasible_x is not None:
         return False
     run.extended = True
     run.es.extend(run.es.max_evaluations + job.settings.evaluations)
