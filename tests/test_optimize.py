@@ -309,7 +309,7 @@ def test_a_failed_search_from_a_given_initial_guess_is_not_restarted_from_new_se
     res = optimize(job, initial_torques=Poly6Torques())
     assert {r["phase"] for r in res.history} == {"screen", "cmaes"}
     assert {r["start"] for r in res.history if r["phase"] == "screen"} == {0}
-    assert [r for r in res.history if r["phase"] == "cmaes"][0]["allowance"] > 0.0
+    assert next(r for r in res.history if r["phase"] == "cmaes")["allowance"] > 0.0
 
 
 # --- SIGKILL and resume ---------------------------------------------------------------

@@ -34,7 +34,7 @@ class Settings:
     workers: int = 2
     popsize: int = 32
     starts: int = 1  # independent seeds, each screened by a short open-loop CMA-ES
-    restarts: int = 2  # more seeds, one at a time, while every screen has lost its vault
+    restarts: int = 2  # further seeds, one at a time, if the search finds no feasible vault
     seed_evaluations: int = 2000  # per start: feedback-tracker phase (a complete vault)
     seed_sigma0: float = 0.6
     screen_evaluations: int = 1000  # per start: open-loop CMA-ES from the fitted seed

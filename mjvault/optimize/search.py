@@ -17,11 +17,12 @@
    the first half of the budget, so real vaults stay ahead until they are pulled
    inside the bounds. A run that ends its budget without any feasible vault goes on
    for `evaluations` more, once. If it still has none, up to `restarts` further seeds
-   are tried, one at a time (off the benchmark the tracker, or the open-loop fit of its
-   vault, often fails for one seed and not for another: docs/RESULTS.md). A further
-   seed whose screen keeps its vault continues for `evaluations` more (and, without a
-   feasible vault, once more); one that loses it gives way to the next. If none finds a feasible vault, the polish
-   starts from the first run, exactly as without them.
+   are tried, one at a time (off the benchmark the tracker, or the open-loop fit of
+   its vault, often fails for one seed and not for another: docs/RESULTS.md). A
+   further seed whose screen keeps its vault continues for `evaluations` more (and,
+   without a feasible vault, once more); one that loses it gives way to the next. If
+   none finds a feasible vault, the polish starts from the first run, exactly as
+   without them.
 3. **SLSQP** (scipy) polishing, with forward-difference gradients and the
    instant-by-instant constraints sampled row by row (`constraints.path_values`:
    smooth, where their maxima over time have kinks that stall it), from
@@ -358,7 +359,8 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 if state.best_feasible_x is None:
                     # No feasible vault: try a further seed; if none finds one, polish
                     # the first run's least penalised vault, as without them.
-                    state.failed = state.failed or state.run
+                    if state.failed is None:
+                        state.failed = state.run
                     if _may_restart(job, state):
                         state.phase, state.run = "seed", None
                     else:
