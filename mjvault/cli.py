@@ -129,6 +129,10 @@ def _build_parser() -> argparse.ArgumentParser:
     optimize.add_argument("--seed", type=int, help="override [optimizer] seed")
     optimize.add_argument("--workers", type=int, help="override [optimizer] workers (processes)")
     optimize.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pkl")
+    optimize.add_argument(
+        "--start", metavar="TORQUES.json",
+        help="start the open-loop search from these torques instead of a feedback-tracker "
+        "seed (a warm start, e.g. the optimum of a neighbouring sweep point)")
     optimize.add_argument("--quiet", action="store_true", help="no progress display")
     _add_output_switches(optimize)
     optimize.set_defaults(run=_run_optimize)
@@ -383,6 +387,12 @@ def _run_optimize(args) -> int:
                          .replace("optimizer.workers", "--workers")) from None
     from mjvault.optimize.search import CHECKPOINT_FILE, CheckpointError, optimize
 
+    start = None
+    if args.start is not None:
+        try:
+            start = _load_torques(args.start)
+        except UsageError as exc:
+            raise UsageError(f"--start: {exc}") from None
     if args.resume and not os.path.isfile(os.path.join(args.out, CHECKPOINT_FILE)):
         raise UsageError(f"--resume: {os.path.join(args.out, CHECKPOINT_FILE)}: no checkpoint to resume")
     try:
@@ -397,12 +407,13 @@ def _run_optimize(args) -> int:
 
     try:
         result = optimize(job, out_dir=out_dir, resume=args.resume,
-                          progress=None if args.quiet else progress)
+                          progress=None if args.quiet else progress, initial_torques=start)
     except CheckpointError as exc:
         raise UsageError(f"--resume: {exc}") from None
     vault = simulate(job.scenario, result.torques)
     check = step_check(job.scenario, result.torques, vault)
-    io.write_optimization(out_dir, job=job, result=result, vault=vault, step_check=check)
+    io.write_optimization(out_dir, job=job, result=result, vault=vault, step_check=check,
+                          start_torques=start)
     status = "feasible" if result.feasible else "INFEASIBLE"
     print(
         f"height          {result.height_m:.4f} m ({status}, max violation "

@@ -242,11 +242,14 @@ def _cell(value) -> str:
     return repr(float(value))
 
 
-def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=None):
+def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=None,
+                       start_torques: Poly6Torques | None = None):
     """Write an optimisation run: result.json, torques.json, trajectory.csv, history.csv.
 
     `result` is an `OptimizeResult`, `vault` the re-simulated optimum, `step_check` its
-    `simulate.StepCheck` (written as `step_check`, with `converged`). All or nothing.
+    `simulate.StepCheck` (written as `step_check`, with `converged`), `start_torques` the
+    torques the search started from instead of a tracker seed (`start_torques`: null
+    when it had none). All or nothing.
     """
     record = simulation_record(scenario=job.scenario, torques=result.torques, result=vault,
                                step_check=step_check)
@@ -259,6 +262,7 @@ def write_optimization(out_dir, *, job, result, vault: VaultResult, step_check=N
         "wall_s": result.wall_s,
         "seed": result.seed,
         "job": job.as_dict(),
+        "start_torques": None if start_torques is None else start_torques.to_json_dict(),
     })
     files = {
         TORQUES_FILE: dumps_json(result.torques.to_json_dict()),

@@ -489,6 +489,31 @@ def test_simulate_reproduces_the_optimum(easy_job_file, reference_run, tmp_path)
     assert sim["torques"] == opt["torques"]
 
 
+def test_a_warm_start_skips_the_tracker_and_is_recorded(easy_job_file, reference_run, tmp_path):
+    # --start: the open-loop search begins at the given torques (e.g. a neighbouring
+    # sweep point's optimum); result.json keeps them so that the run can be repeated.
+    start = reference_run / "torques.json"
+    proc = cli("optimize", easy_job_file, "--out", tmp_path / "warm", "--quiet",
+               "--start", start, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    warm = json.loads((tmp_path / "warm" / "result.json").read_text(encoding="utf-8"))
+    assert warm["start_torques"] == json.loads(start.read_text(encoding="utf-8"))
+    assert warm["feasible"]
+    phases = {row["phase"] for row in csv.DictReader(
+        text_io.StringIO((tmp_path / "warm" / "history.csv").read_text(encoding="utf-8")))}
+    assert "seed" not in phases and "screen" in phases
+    cold = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
+    assert cold["start_torques"] is None
+
+
+def test_a_missing_warm_start_is_a_usage_error_before_anything_is_written(easy_job_file, tmp_path):
+    proc = cli("optimize", easy_job_file, "--out", tmp_path / "out", "--start",
+               tmp_path / "nope.json", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr == f"mjvault: --start: {tmp_path / 'nope.json'}: no such file\n"
+    assert not (tmp_path / "out").exists()
+
+
 def test_optimum_carries_its_step_check(reference_run):
     opt = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
     check = opt["step_check"]
