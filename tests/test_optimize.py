@@ -553,39 +553,34 @@ def test_long_job_is_the_benchmark_with_a_larger_budget():
     assert long.settings.evaluations > 6 * bench.settings.evaluations
 
 
-@pytest.mark.parametrize("line, expected", [
-    ("takeoff_energy_excess_J = 0.0", 0.0),
-    ("takeoff_energy_excess_J = 5", 5),
-    ("takeoff_energy_excess_J = false", None),
-    ("takeoff_energy_excess_J = -1.0", "bounds.takeoff_energy_excess_J: must be zero or more"),
-    ("shoulder_torque_Nm = false", "bounds.shoulder_torque_Nm: only the power and take-off"),
+@pytest.mark.parametrize("section, line, expected", [
+    ("bounds", "takeoff_energy_excess_J = 0.0", 0.0),
+    ("bounds", "takeoff_energy_excess_J = 5", 5),
+    ("bounds", "takeoff_energy_excess_J = false", None),
+    ("bounds", "takeoff_energy_excess_J = -1.0",
+     "bounds.takeoff_energy_excess_J: must be zero or more"),
+    ("bounds", "shoulder_torque_Nm = false", "bounds.shoulder_torque_Nm: only the power and take-off"),
+    ("optimizer", "restarts = 0", 0),
+    ("optimizer", "restarts = 3", 3),
+    ("optimizer", "restarts = -1", "optimizer.restarts: must be ≥ 0, got -1"),
+    ("optimizer", "restarts = 1.5", "optimizer.restarts: must be an integer, got 1.5"),
 ])
-def test_takeoff_energy_bound_in_a_job_file(tmp_path, line, expected):
+def test_a_line_of_a_job_file_is_read_or_refused_by_name(tmp_path, section, line, expected):
     path = tmp_path / "job.toml"
-    path.write_text(f'[scenario]\nbase = "benchmark"\n\n[bounds]\n{line}\n', encoding="utf-8")
+    path.write_text(f'[scenario]\nbase = "benchmark"\n\n[{section}]\n{line}\n', encoding="utf-8")
     if isinstance(expected, str):
         with pytest.raises(ConfigError, match=expected):
             load_job(path)
-    else:
-        assert load_job(path).bounds.takeoff_energy_excess_J == expected
-    assert load_job(BENCHMARK_TOML).bounds.takeoff_energy_excess_J is None  # as in the thesis
+        return
+    job = load_job(path)
+    got = (job.bounds.takeoff_energy_excess_J if section == "bounds" else job.settings.restarts)
+    assert got == expected
 
 
-@pytest.mark.parametrize("line, expected", [
-    ("restarts = 0", 0),
-    ("restarts = 3", 3),
-    ("restarts = -1", "optimizer.restarts: must be ≥ 0, got -1"),
-    ("restarts = 1.5", "optimizer.restarts: must be an integer, got 1.5"),
-])
-def test_restarts_in_a_job_file(tmp_path, line, expected):
-    path = tmp_path / "job.toml"
-    path.write_text(f'[scenario]\nbase = "benchmark"\n\n[optimizer]\n{line}\n', encoding="utf-8")
-    if isinstance(expected, str):
-        with pytest.raises(ConfigError, match=expected):
-            load_job(path)
-    else:
-        assert load_job(path).settings.restarts == expected
-    assert load_job(BENCHMARK_TOML).settings.restarts == 2
+def test_the_benchmark_job_has_no_takeoff_energy_bound_and_two_further_seeds():
+    job = load_job(BENCHMARK_TOML)
+    assert job.bounds.takeoff_energy_excess_J is None  # as in the thesis
+    assert job.settings.restarts == 2
 
 
 # --- the benchmark job itself -----------------------------------------------------------------
