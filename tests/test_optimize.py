@@ -401,6 +401,27 @@ def test_sigkill_and_resume_give_the_uninterrupted_result(easy_job_file, referen
     assert history_without_wall_time(reference_run)[-1]["phase"] == "select"
 
 
+def test_sigkill_during_a_further_seed_resumes_to_the_uninterrupted_result(tmp_path):
+    # A bar window no vault reaches: the search ends without a feasible vault and tries
+    # its further seeds. Killed in the second one's tracker phase, then resumed.
+    job_file = tmp_path / "no_vault.toml"
+    job_file.write_text(EASY_JOB.replace("\nstarts = 2", "\nstarts = 1\nrestarts = 2")
+                        .replace("evaluations = 240", "evaluations = 48")
+                        .replace("bar_x_min_m = -2.0", "bar_x_min_m = 5.0")
+                        .replace("bar_x_max_m = 2.0", "bar_x_max_m = 9.0"), encoding="utf-8")
+    whole = tmp_path / "whole"
+    proc = cli("optimize", job_file, "--out", whole, "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert {r["start"] for r in history_without_wall_time(whole) if r["phase"] == "seed"} \
+        == {"0", "1", "2"}
+    out = tmp_path / "killed"
+    state = run_until_killed(job_file, out, lambda s: generations(s, "seed", 2) >= 2)
+    assert state.failed is not None and generations(state, "screen", 1) > 0
+    proc = cli("optimize", job_file, "--out", out, "--quiet", "--resume", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert_same_run(out, whole)
+
+
 def test_resuming_a_finished_run_rewrites_the_same_result(easy_job_file, reference_run, tmp_path):
     out = tmp_path / "again"
     shutil.copytree(reference_run, out)
