@@ -260,9 +260,6 @@ class _State:
     run: _Run | None = None  # the CMA-ES run in progress
     screened: list = dataclasses.field(default_factory=list)  # finished screens (_Run)
     seed_torques: Poly6Torques | None = None
-    # Whether further seeds may follow a search that found no feasible vault (not
-    # from a given initial guess, which is the only start).
-    restartable: bool = True
     # The first open-loop run that ended without a feasible vault, while further
     # seeds are tried (polished if none of them finds one).
     failed: _Run | None = None
@@ -324,12 +321,13 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
         state = _load(out_dir, digest)
     elif initial_torques is not None:
         state = _State(digest, phase="screen", start=job.settings.starts - 1,
-                       seed_torques=initial_torques, restartable=False)
+                       seed_torques=initial_torques)
     else:
         state = _State(digest)
+    if initial_torques is not None:
+        job = job.replace_settings(restarts=0)  # the given guess is the only start
     evaluator = _Evaluator(job)
     t_start = time.perf_counter() - state.wall_s
-    s = job.settings
     try:
         while state.phase != "done":
             if state.phase == "seed":
@@ -343,17 +341,8 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 state.start += 1
                 if state.failed is not None:
                     _after_restart_screen(job, state)
-                elif state.start < s.starts:
-                    state.phase, state.run = "seed", None
                 else:
-                    state.phase, state.run = "cmaes", _best_screen(state.screened)
-                    if _lost(state.run):
-                        # The population lost the seed's complete vault for vaults that
-                        # never reach the bar; search that start again, relaxed.
-                        start = evaluator("cmaes", [state.run.start_x])[0]
-                        state.evaluations += 1
-                        state.run = _new_run(job, state, "screen", fallback_from=state.run,
-                                             allowance=adapters.summed_violation(list(start.g.values())))
+                    _after_screen(job, state, evaluator)
             elif state.phase == "cmaes":
                 _run_cmaes(job, state, evaluator, "cmaes", out_dir, progress, t_start)
                 if state.best_feasible_x is None:
@@ -411,9 +400,25 @@ def _new_run(job: Job, state: _State, phase: str, *, fallback_from=None,
     return run
 
 
+def _after_screen(job: Job, state: _State, evaluator):
+    """One of the first `starts` screens: the next start, else continue the best screen,
+    searched again relaxed if its population lost the seed's vault."""
+    if state.start < job.settings.starts:
+        state.phase, state.run = "seed", None
+        return
+    state.phase, state.run = "cmaes", _best_screen(state.screened)
+    if _lost(state.run):
+        # The population lost the seed's complete vault for vaults that never reach
+        # the bar; search that start again, relaxed.
+        start = evaluator("cmaes", [state.run.start_x])[0]
+        state.evaluations += 1
+        state.run = _new_run(job, state, "screen", fallback_from=state.run,
+                             allowance=adapters.summed_violation(list(start.g.values())))
+
+
 def _may_restart(job: Job, state: _State) -> bool:
     """Whether a further seed may be tried (up to `restarts` beyond the `starts`)."""
-    return state.restartable and state.start < job.settings.starts + job.settings.restarts
+    return state.start < job.settings.starts + job.settings.restarts
 
 
 def _after_restart_screen(job: Job, state: _State):
