@@ -75,7 +75,7 @@ class Poly6Torques:
             raise TorquesError("torques", "must be a JSON object")
         unknown = set(data) - {"basis", "coefficients"}
         if unknown:
-            raise TorquesError(sorted(unknown)[0], "unknown key")
+            raise TorquesError(min(unknown), "unknown key")
         if data.get("basis") != "poly6":
             raise TorquesError("basis", f"must be \"poly6\", got {data.get('basis')!r}")
         coeffs = data.get("coefficients")
@@ -83,7 +83,7 @@ class Poly6Torques:
             raise TorquesError("coefficients", "must be an object with hand, shoulder, hip")
         unknown = set(coeffs) - set(JOINTS)
         if unknown:
-            raise TorquesError(f"coefficients.{sorted(unknown)[0]}", "unknown joint")
+            raise TorquesError(f"coefficients.{min(unknown)}", "unknown joint")
         for j in JOINTS:
             if j not in coeffs:
                 raise TorquesError(f"coefficients.{j}", "missing")

@@ -284,7 +284,7 @@ def _load(out_dir, digest) -> _State:
             payload = pickle.load(fh)
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no checkpoint to resume") from None
-    except Exception as exc:  # any unpickling failure means a corrupt file
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
         raise CheckpointError(f"{path}: corrupt checkpoint ({type(exc).__name__})") from None
     if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path}: not an mjvault checkpoint of version {CHECKPOINT_VERSION}")
