@@ -574,6 +574,15 @@ def test_long_job_is_the_benchmark_with_a_larger_budget():
     assert long.settings.evaluations > 6 * bench.settings.evaluations
 
 
+def test_polish16_job_is_the_benchmark_with_sixteen_polish_starts():
+    bench = load_job(BENCHMARK_TOML)
+    polish16 = load_job(REPO / "optimize" / "benchmark_polish16.toml")
+    assert polish16.scenario == bench.scenario and polish16.bounds == bench.bounds
+    assert polish16.settings == dataclasses.replace(bench.settings, polish_starts=16)
+    # The CMA-ES run keeps this many candidate starts besides its best feasible vault.
+    assert polish16.settings.polish_starts <= 1 + search._CANDIDATES
+
+
 @pytest.mark.parametrize("section, line, expected", [
     ("bounds", "takeoff_energy_excess_J = 0.0", 0.0),
     ("bounds", "takeoff_energy_excess_J = 5", 5),
