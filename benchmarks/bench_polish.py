@@ -56,30 +56,23 @@ def _polish(task):
     x, h, count, _, _ = search._polish_in_worker((x0, samples))
     return {"seed": seed, "start": i, "height_m": h if x is not None else None,
             "height_change_m": _height_change(job, x) if x is not None else None,
-            "vaults": count, "wall_s": time.perf_counter() - t0}
+            "vaults": count, "wall_s": time.perf_counter() - t0,
+            "x": None if x is None else [float(v) for v in x]}
 
 
 def polish_starts(job, n_starts: int):
-    """(the best CMA-ES vault as (height, Δh at dt/4), the polish tasks) of job's search."""
+    """(the best CMA-ES vault as (height, x), the polish tasks) of job's search."""
+    unpolished = job.replace_settings(slsqp_iterations=0)
     with tempfile.TemporaryDirectory() as out:
-        search.optimize(job.replace_settings(slsqp_iterations=0), out_dir=out)
-        state = search._load(out, job.replace_settings(slsqp_iterations=0).digest())
+        search.optimize(unpolished, out_dir=out)
+        state = search._load(out, unpolished.digest())
     starts = search._polish_starts(job.replace_settings(polish_starts=n_starts), state)
     first = evaluate(job.scenario, search._basis(job).to_torques(starts[0]), job.bounds)
     samples = math.ceil(1.25 * first.release_time_s / job.scenario.timestep_s) + 2
     cmaes = None
     if state.best_feasible_x is not None:
-        cmaes = (state.best_feasible_h, _height_change(job, state.best_feasible_x))
+        cmaes = (state.best_feasible_h, state.best_feasible_x)
     return cmaes, [(job.settings.seed, i, x, samples) for i, x in enumerate(starts)]
-
-
-def chosen(found) -> float:
-    """The optimiser's choice among (height, Δh) pairs: the highest converged one."""
-    ranked = sorted(found, key=lambda f: -f[0])
-    for h, dh in ranked:
-        if abs(dh) < STEP_CHECK_HEIGHT_M:
-            return h
-    return ranked[0][0] if ranked else math.nan
 
 
 def main():
@@ -107,9 +100,11 @@ def main():
     for k in (k for k in KS if k <= args.starts):
         hs = []
         for seed in seeds:
-            found = [(r["height_m"], r["height_change_m"]) for r in results
-                     if r["seed"] == seed and r["start"] < k and r["height_m"] is not None]
-            hs.append(chosen(found + ([cmaes[seed]] if cmaes[seed] else [])))
+            found = [(r["height_m"], np.array(r["x"])) for r in results
+                     if r["seed"] == seed and r["start"] < k and r["x"] is not None]
+            found += [cmaes[seed]] if cmaes[seed] else []
+            # The optimiser's own choice: the highest vault converged at the step.
+            hs.append(search._converged_best(_JOB, found)[0] if found else math.nan)
         hs = np.array(hs)
         print(f"{k:6d} {hs.mean():7.4f} {hs.min():7.4f} {hs.max():7.4f} "
               f"{100 * (hs.max() - hs.min()) / hs.mean():6.2f}%")
@@ -128,7 +123,8 @@ def main():
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump({"job": args.job, "starts": results,
-                       "cmaes": {str(k): v for k, v in cmaes.items()}}, fh, indent=1)
+                       "cmaes_height_m": {str(k): v and v[0] for k, v in cmaes.items()}},
+                      fh, indent=1)
 
 
 if __name__ == "__main__":
