@@ -2,14 +2,15 @@
 
 From TORQUES.json (poly6, the `simulate` format; or a free-control file this script
 wrote), solves the benchmark by direct multiple shooting with torques free at knots
-every 0.05 s (mjvault.optimize.free), in rounds: each round is one SLSQP run of at most
-the given iterations from where the last one ended, until SLSQP reports success. The
+every 0.05 s (mjvault.optimize.free), in rounds: each round is one solver run (SLSQP, or
+IPOPT with `--solver ipopt`) of at most the given iterations from where the last one
+ended, until the solver reports success. The
 answer is simulated again by single shooting and judged by the optimiser's
 constraints and step check, and its energy ledger printed. The poly6 least-squares fit
 of the answer is simulated too (the start of a poly6 solve from it).
 
     python benchmarks/bench_free.py TORQUES.json [--iterations 800,1500]
-        [--interval-steps 20] [--out FILE]
+        [--interval-steps 20] [--solver slsqp|ipopt] [--out FILE]
 
 `--iterations 0` only simulates and judges TORQUES.json.
 
@@ -43,7 +44,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("torques")
     parser.add_argument("--iterations", default="800,1500",
-                        help="SLSQP iterations of each round, comma-separated")
+                        help="solver iterations of each round, comma-separated")
+    parser.add_argument("--solver", default="slsqp", choices=("slsqp", "ipopt"))
     parser.add_argument("--interval-steps", type=int, default=20)
     parser.add_argument("--out", help="write the answer (free-control JSON) and figures here")
     args = parser.parse_args()
@@ -62,7 +64,7 @@ def main():
         space = direct.free_space(job, release, interval_steps=args.interval_steps)
         t0 = time.perf_counter()
         r = direct.solve(job, controls, space=space, interval_steps=args.interval_steps,
-                         maxiter=limit)
+                         maxiter=limit, solver=args.solver)
         rounds.append({"iterations": r.solution.jacobians, "height_m": r.vault.height_m,
                        "transcription_height_m": r.height_m, "feasible": r.feasible,
                        "max_violation": r.evaluation.max_violation,

@@ -28,10 +28,11 @@ against the criteria 1 mm and 0.1 %.
 
 3. Methods (`--methods single_shooting,direct`): the seeds of step 1 for each optimiser
    method in turn, in this process, and per seed the ratio of the heights and of the
-   wall times against the first method (the guesses use the job's own method).
+   wall times against the first method (the guesses use the job's own method). A
+   direct method may name its NLP solver: `direct:ipopt`, `direct:slsqp`.
 
-    python benchmarks/bench_optimize.py [--seeds 10] [--guesses 10] [--workers 2]
-        [--methods single_shooting,direct] [--json FILE]
+    python benchmarks/bench_optimize.py [--seeds 10] [--first-seed 1] [--guesses 10]
+        [--workers 2] [--methods single_shooting,direct:slsqp,direct:ipopt] [--json FILE]
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from mjvault.core.controls import Poly6Torques
 from mjvault.core.sim import poleforce
 from mjvault.core.sim.simulator import STEP_CHECK_HEIGHT_M, STEP_CHECK_LEDGER_FRACTION
 from mjvault.optimize.basis import NodeBasis
-from mjvault.optimize.job import METHODS, Job, load_job
+from mjvault.optimize.job import DIRECT_SOLVERS, METHODS, Job, load_job
 from mjvault.optimize.problem import evaluate
 from mjvault.optimize.search import optimize
 
@@ -235,7 +236,9 @@ def summary_line(name, s):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--job", default=str(ROOT / "optimize" / "benchmark.toml"))
-    parser.add_argument("--seeds", type=int, default=10, help="seeds 1..N (default 10)")
+    parser.add_argument("--seeds", type=int, default=10, help="how many seeds (default 10)")
+    parser.add_argument("--first-seed", type=int, default=1,
+                        help="the first seed (default 1): seeds FIRST..FIRST+N-1")
     parser.add_argument("--guesses", type=int, default=10,
                         help="scaled initial guesses (default 10; 0 skips the test)")
     parser.add_argument("--workers", type=int, default=2)
@@ -247,8 +250,13 @@ def main():
     job = load_job(args.job).replace_settings(workers=args.workers)
     methods = args.methods.split(",") if args.methods else [job.settings.method]
     for m in methods:
-        if m not in METHODS:
+        name, _, solver = m.partition(":")
+        if name not in METHODS:
             parser.error(f"--methods: unknown method {m!r} (one of {', '.join(METHODS)})")
+        if solver and (name != "direct" or solver not in DIRECT_SOLVERS):
+            parser.error(f"--methods: unknown solver in {m!r} (direct:"
+                         f"{' or direct:'.join(DIRECT_SOLVERS)})")
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     load_start = os.getloadavg()
     source = _source_state()  # the code this process has loaded
     speed_start = reference_vault_ms(job)
@@ -256,11 +264,13 @@ def main():
     by_method, seed1 = {}, None
     for method in methods:
         runs = by_method[method] = []
-        for seed in range(1, args.seeds + 1):
-            tag = f"seed {seed}" if len(methods) == 1 else f"{method[:6]} {seed}"
-            run, res = _run(tag, job.replace_settings(seed=seed, method=method))
+        name, _, solver = method.partition(":")
+        changes = {"method": name} | ({"direct_solver": solver} if solver else {})
+        for seed in seeds:
+            tag = f"seed {seed}" if len(methods) == 1 else f"{method[:12]} {seed}"
+            run, res = _run(tag, job.replace_settings(seed=seed, **changes))
             runs.append(run)
-            if seed == 1 and method == job.settings.method:
+            if seed == 1 and name == job.settings.method:
                 seed1 = res
             _progress(run)
     seed_runs = by_method[methods[0]]
@@ -297,7 +307,7 @@ def main():
         pathlib.Path(args.json).write_text(dumps_json(report), encoding="utf-8")
     print()
     for method, runs in by_method.items():
-        print_table(f"seeds 1..{args.seeds} of {args.job}, method {method}, "
+        print_table(f"seeds {seeds[0]}..{seeds[-1]} of {args.job}, method {method}, "
                     f"{args.workers} workers", runs)
         print()
     if len(methods) > 1:

@@ -619,16 +619,20 @@ def test_polish16_job_is_the_benchmark_with_sixteen_polish_starts():
     ("optimizer", "restarts = 3", 3),
     ("optimizer", "restarts = -1", "optimizer.restarts: must be ≥ 0, got -1"),
     ("optimizer", "restarts = 1.5", "optimizer.restarts: must be an integer, got 1.5"),
+    ("optimizer", 'direct_solver = "ipopt"', "ipopt"),
+    ("optimizer", 'direct_solver = "newton"',
+     "optimizer.direct_solver: must be one of slsqp, ipopt, got 'newton'"),
 ])
 def test_a_line_of_a_job_file_is_read_or_refused_by_name(tmp_path, section, line, expected):
     path = tmp_path / "job.toml"
     path.write_text(f'[scenario]\nbase = "benchmark"\n\n[{section}]\n{line}\n', encoding="utf-8")
-    if isinstance(expected, str):
+    if isinstance(expected, str) and ": " in expected:  # a refusal, by field name
         with pytest.raises(ConfigError, match=expected):
             load_job(path)
         return
     job = load_job(path)
-    got = (job.bounds.takeoff_energy_excess_J if section == "bounds" else job.settings.restarts)
+    name = line.split(" =")[0]
+    got = getattr(job.bounds if section == "bounds" else job.settings, name)
     assert got == expected
 
 

@@ -67,7 +67,8 @@ class Brachistochrone:
         return t_final, np.array([end[0] - XF, end[1] - YF]), np.array([-t_final])
 
 
-def test_brachistochrone_reaches_the_cycloid_time():
+@pytest.mark.parametrize("solver", ["slsqp", "ipopt"])
+def test_brachistochrone_reaches_the_cycloid_time(solver):
     layout = Layout(node_times=(0.0, 0.2, 0.4, 0.6), state_scale=(1.0, 1.0, 5.0),
                     n_controls=len(KNOTS), u_bounds=(-1.0, 4.0), t_bounds=(0.61, 1.2))
     model = Brachistochrone()
@@ -77,10 +78,18 @@ def test_brachistochrone_reaches_the_cycloid_time():
     for k in range(3):
         s = model.interval(k, s, u0, layout.node_times[k], layout.node_times[k + 1])
         states.append(s)
-    solution = ms.solve(layout.join(u0, states, 1.0), maxiter=500)
+    solution = ms.solve(layout.join(u0, states, 1.0), maxiter=500, solver=solver)
     assert solution.success, solution.message
     assert solution.point.defect < 1e-8
     assert abs(solution.point.f - _cycloid_time()) < BRACHISTOCHRONE_TOL_S
+
+
+def test_unknown_solver_is_refused():
+    layout = Layout(node_times=(0.0, 0.2), state_scale=(1.0, 1.0, 5.0),
+                    n_controls=len(KNOTS), t_bounds=(0.21, 1.2))
+    ms = MultipleShooting(Brachistochrone(), layout, np.zeros(3))
+    with pytest.raises(ValueError, match="solver"):
+        ms.solve(np.zeros(layout.size), solver="newton")
 
 
 def test_structured_jacobian_matches_central_differences():
@@ -199,3 +208,21 @@ def test_an_interval_a_rounding_error_longer_than_whole_steps_is_whole_steps():
     assert exact is not None and over is not None
     assert len(over[0].t_s) == len(exact[0].t_s) == 21
     assert np.array_equal(model.end_state(over), model.end_state(exact))
+
+
+def test_a_last_step_a_rounding_above_a_whole_step_is_a_whole_step(transcribed):
+    """Interval ends within rounding of 20 steps and 1e-9 of a step past a node (the
+    tolerance the whole steps are counted with): each is integrated, none asks the
+    simulator for a last step longer than the step. (Before the tolerance was widened,
+    two of these ends raised, e.g. t1 = 0.40000000001 s from the node at 0.2 s.)"""
+    _, ms, z0 = transcribed
+    u, states, _ = ms.layout.split(z0)
+    dt = JOB.scenario.timestep_s
+    for k in (1, 2, 3):
+        t0 = ms.layout.node_times[k]
+        t1 = t0 + dt * (20 + 1e-9)
+        for _ in range(200):
+            t1 = np.nextafter(t1, -1.0)
+        for _ in range(400):
+            t1 = np.nextafter(t1, 1.0)
+            assert ms.model.interval(k, states[k - 1], u, t0, float(t1)) is not None

@@ -38,7 +38,7 @@ HEIGHT_SCALE_M = 1.0  # objective: −height / this
 FORCE_SCALE_N = 1000.0  # the pole pushes: −P / this ≤ 0 at every row
 INTERVAL_STEPS = 10  # steps of the simulator per interval (0.1 s at 10 ms)
 LAST_INTERVAL_MAX = 2  # the last interval may grow to this many intervals' length
-# Node coordinates of the poly6 basis are torques over their bounds; SLSQP keeps them
+# Node coordinates of the poly6 basis are torques over their bounds; the solver keeps them
 # in a box this wide (the torque bounds themselves are constraints).
 CONTROL_BOX = 2.0
 
@@ -98,9 +98,10 @@ class VaultModel:
         tau = span_s - whole * self.dt
         if whole < 0 or not tau > 0.0:
             return None
-        # A last step within 1e-9 of a whole one is a whole one: `whole` is rounded with
-        # that tolerance, so tau may exceed dt by as much (seen: by 2.2e-12 s).
-        last = None if abs(tau - self.dt) <= 1e-9 * self.dt else tau
+        # A last step within 2e-9 of a whole one is a whole one: `whole` is rounded with
+        # a tolerance of 1e-9 steps, so tau may exceed dt by that much and the rounding
+        # of the subtraction (seen: by 2.2e-12 s, and by 1.000001e-11 s at dt = 10 ms).
+        last = None if abs(tau - self.dt) <= 2e-9 * self.dt else tau
         if last is None:
             span = sim.integrate(controls, state[:5], state[5:], t0, whole + 1)
         else:
@@ -206,13 +207,15 @@ def free_space(job: Job, release_time_s: float, *, interval_steps: int = INTERVA
 
 
 def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS,
-          maxiter: int = 3000, deadline_s: float | None = None, callback=None) -> DirectResult:
+          maxiter: int = 3000, deadline_s: float | None = None, callback=None,
+          solver: str = "slsqp") -> DirectResult:
     """The optimum of the multiple-shooting problem from `torques`, verified.
 
     space: the control space (`Poly6Space` of the job's node basis by default, or a
     `free.FreeSpace`); a start outside it is taken at its coordinates there (poly6
     torques sampled at the free knots). The start's vault (single shooting) gives the
-    node states and the release time; SLSQP solves the lifted problem; the answer is
+    node states and the release time; `solver` (IPOPT or SLSQP) solves the lifted
+    problem; the answer is
     simulated again by single shooting and scored by the optimiser's own constraints
     (`DirectResult.evaluation`).
     """
@@ -224,7 +227,8 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
     if not start.pole_released:
         raise ValueError(f"the start does not complete a vault ({start.stop_reason})")
     ms, z0 = transcribe(job, start, torques, space, interval_steps=interval_steps)
-    solution = ms.solve(z0, maxiter=maxiter, deadline_s=deadline_s, callback=callback)
+    solution = ms.solve(z0, maxiter=maxiter, deadline_s=deadline_s, callback=callback,
+                        solver=solver)
     u, _, _ = ms.layout.split(solution.point.z)
     best = space.controls(u)
     vault = problem.vault(job.scenario, best)
@@ -244,7 +248,7 @@ class Outcome:
     feasible: bool  # by single shooting and the optimiser's constraints
     max_violation: float
     defect: float  # largest scaled defect of the last iterate
-    success: bool  # SLSQP's own verdict
+    success: bool  # the solver's own verdict
     message: str
     iterations: int  # Jacobians built
     wall_s: float
@@ -262,7 +266,7 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
     try:
         r = solve(job, basis.to_torques(x0), interval_steps=s.direct_interval_steps,
                   maxiter=s.direct_iterations, deadline_s=s.direct_seconds or None,
-                  callback=callback)
+                  callback=callback, solver=s.direct_solver)
     except ValueError as exc:  # the start does not vault, or cannot be integrated
         return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False, str(exc), 0, 0.0)
     return Outcome(basis.from_torques(r.torques), r.vault.height_m, r.height_m, r.feasible,

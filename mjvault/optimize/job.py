@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import math
 import numbers
@@ -31,6 +32,7 @@ _OPTIONAL_BOUNDS = ("shoulder_power_W", "hip_power_W", "hand_power_W", "takeoff_
 
 
 METHODS = ("single_shooting", "direct")
+DIRECT_SOLVERS = ("slsqp", "ipopt")
 # Off by default in a muscle job (scenario.actuators = "muscle"), unless its file sets them.
 MUSCLE_FREE_BOUNDS = ("shoulder_torque_Nm", "hip_torque_Nm", "shoulder_power_W", "hip_power_W")
 
@@ -60,7 +62,11 @@ class Settings:
     method: str = "single_shooting"
     direct_starts: int = 2  # the best feasible vault and the next distinct polish results
     direct_interval_steps: int = 20  # simulator steps per shooting interval
-    direct_iterations: int = 600  # SLSQP iterations per direct solve, at most
+    direct_iterations: int = 600  # solver iterations per direct solve, at most
+    # The direct solve's NLP solver: "slsqp" (scipy) or "ipopt" (interior point,
+    # through CasADi: `pip install ".[ipopt]"`); docs/notes/direct-method.md measures
+    # one against the other.
+    direct_solver: str = "slsqp"
     # Wall seconds per direct solve, at most (0: no limit). A limit makes the result
     # depend on the machine's speed: off by default, so that a job is reproducible.
     direct_seconds: float = 0.0
@@ -73,8 +79,16 @@ class Settings:
         if self.method not in METHODS:
             raise ConfigError("optimizer.method",
                               f"must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.direct_solver not in DIRECT_SOLVERS:
+            raise ConfigError("optimizer.direct_solver",
+                              f"must be one of {', '.join(DIRECT_SOLVERS)}, "
+                              f"got {self.direct_solver!r}")
+        if self.direct_solver == "ipopt" and importlib.util.find_spec("casadi") is None:
+            raise ConfigError("optimizer.direct_solver",
+                              '"ipopt" needs casadi, which is not installed '
+                              '(pip install "mjvault[ipopt]", or casadi itself)')
         for f in dataclasses.fields(self):
-            if f.name == "method":
+            if f.name in ("method", "direct_solver"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -119,9 +133,10 @@ class Job:
 
     def identity_dict(self) -> dict:
         """`as_dict` without the settings that cannot touch this job's result: a
-        torque-actuated job's muscle settings, and the grip where it is the thesis'
-        hinge (so the digests and sweep identities of those jobs stay what they were
-        before the muscles and the clamped grip)."""
+        torque-actuated job's muscle settings, the grip where it is the thesis'
+        hinge, and a single-shooting job's direct solver (so the digests and sweep
+        identities of those jobs stay what they were before the muscles, the clamped
+        grip and IPOPT)."""
         d = self.as_dict()
         if self.scenario.actuators == "torque":
             for key in ("actuators", "muscle_strength"):
@@ -130,6 +145,8 @@ class Job:
             d["scenario"].pop("grip")
         if self.scenario.grip != "spring":
             d["scenario"].pop("grip_stiffness_Nm_per_rad")
+        if self.settings.method == "single_shooting":
+            d["optimizer"].pop("direct_solver")  # (added after the sweeps' identities)
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:

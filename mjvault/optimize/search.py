@@ -446,8 +446,8 @@ class _Search:
 
         def on_iterations(done):
             if self.progress is not None:
-                self.tell("direct", f"direct {n_starts} starts | {done} SLSQP iterations | "
-                          f"best feasible {self.best_text()}", st.evaluations)
+                self.tell("direct", f"direct {n_starts} starts | {done} {s.direct_solver} "
+                          f"iterations | best feasible {self.best_text()}", st.evaluations)
 
         outcomes = self.workers.direct(starts, on_iterations=on_iterations)
         st.direct = tuple(outcomes)

@@ -20,7 +20,8 @@ A `Model` says how to integrate one interval and how to score the joined pieces:
 The Jacobian is by forward differences that follow the structure: a node state or
 the final time changes one piece, which alone is integrated again; a control
 coordinate changes all of them. Where a perturbed point fails the difference is taken
-backward. SLSQP (scipy) solves the lifted problem.
+backward. SLSQP (scipy) or IPOPT (through CasADi, optional; a limited-memory Hessian) solves the
+lifted problem on the same points and Jacobians.
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ import numpy as np
 import scipy.optimize
 
 FD_STEP = 1e-6  # forward-difference step in the scaled variables
+# IPOPT's quasi-Newton memory: at least the problem's size (a full-memory BFGS); on
+# the brachistochrone test (23 variables) 6 and 20 stop at 500 iterations, 50 converges in 31.
+IPOPT_HISTORY = 50
 FAILED = 10.0  # defect and constraint values of a point whose integration failed
 
 
@@ -131,7 +135,7 @@ class Point:
 
 
 class MultipleShooting:
-    """The lifted problem of `model` on `layout`, its structured Jacobian, and SLSQP."""
+    """The lifted problem of `model` on `layout`, its structured Jacobian, and its solve."""
 
     def __init__(self, model: Model, layout: Layout, initial_state, *, fd_step: float = FD_STEP):
         self.model = model
@@ -145,7 +149,7 @@ class MultipleShooting:
         self._jacobians: dict[bytes, tuple] = {}
         self.evaluations = 0  # points scored
         self.integrations = 0  # pieces integrated
-        self.iterations = 0  # Jacobians built (SLSQP's iterations and line-search ends)
+        self.iterations = 0  # Jacobians built (the solver's iterations, SLSQP's line-search ends)
 
     # -- one point ---------------------------------------------------------------------
 
@@ -234,12 +238,19 @@ class MultipleShooting:
     # -- the solve ---------------------------------------------------------------------
 
     def solve(self, z0, *, maxiter: int = 2000, ftol: float = 1e-10,
-              deadline_s: float | None = None, callback=None) -> Solution:
-        """SLSQP from z0; returns the last iterate and SLSQP's verdict.
+              deadline_s: float | None = None, callback=None,
+              solver: str = "slsqp") -> Solution:
+        """SLSQP (or IPOPT, solver="ipopt") from z0; returns the last iterate and the
+        solver's verdict.
 
         deadline_s: wall seconds after which the solve stops at its current iterate.
         callback(point): after each iteration.
         """
+        if solver == "ipopt":
+            return self._solve_ipopt(z0, maxiter=maxiter, tol=ftol, deadline_s=deadline_s,
+                                     callback=callback)
+        if solver != "slsqp":
+            raise ValueError(f"solver: unknown {solver!r} (slsqp or ipopt)")
         start = time.perf_counter()
         z0 = np.asarray(z0, dtype=float)
         first = self.point(z0)
@@ -291,12 +302,119 @@ class MultipleShooting:
                         self.evaluations, self.integrations, self.iterations)
 
 
+    def _solve_ipopt(self, z0, *, maxiter, tol, deadline_s, callback) -> Solution:
+        """IPOPT (interior point, limited-memory Hessian) through CasADi on the same
+        points and Jacobians: f, then g = [eq; ineq] with eq = 0 and ineq ≤ 0."""
+        import casadi
+
+        start = time.perf_counter()
+        z0 = np.asarray(z0, dtype=float)
+        first = self.point(z0)
+        if first.failed:
+            raise ValueError("the starting point cannot be integrated")
+        n = len(z0)
+        n_eq, n_in = len(first.eq), len(first.ineq)
+        seen = {"jacobians": self.iterations}
+
+        def on_jacobian(z):
+            if callback is not None and self.iterations > seen["jacobians"]:
+                seen["jacobians"] = self.iterations
+                callback(self.point(z))
+
+        def values(z):
+            p = self.point(z)
+            return np.array([p.f]), np.concatenate([p.eq, p.ineq])
+
+        def jacobians(z):
+            grad, jeq, jin = self.jacobian(z)
+            on_jacobian(z)
+            return grad[None, :], np.vstack([jeq, jin])
+
+        blocks = _ipopt_functions(casadi, n, 1 + n_eq + n_in, values, jacobians)
+        x = casadi.MX.sym("z", n)
+        fg = blocks(x)
+        lbx, ubx = zip(*[(-np.inf if lo is None else lo, np.inf if hi is None else hi)
+                         for lo, hi in self.layout.bounds()])
+        opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": maxiter,
+                "ipopt.tol": tol, "ipopt.constr_viol_tol": 1e-8,
+                "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.limited_memory_max_history": max(IPOPT_HISTORY, n)}
+        if deadline_s is not None:
+            opts["ipopt.max_wall_time"] = float(deadline_s)
+        nlp = casadi.nlpsol("vault", "ipopt", {"x": x, "f": fg[0], "g": fg[1:]}, opts)
+        r = nlp(x0=z0, lbx=list(lbx), ubx=list(ubx),
+                lbg=np.r_[np.zeros(n_eq), np.full(n_in, -np.inf)],
+                ubg=np.zeros(n_eq + n_in))
+        stats = nlp.stats()
+        status = str(stats.get("return_status"))
+        success = status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        point = self.point(np.asarray(r["x"], dtype=float).ravel())
+        return Solution(point, success, status, int(stats.get("iter_count", 0)),
+                        time.perf_counter() - start, self.evaluations, self.integrations,
+                        self.iterations)
+
+
+def _ipopt_functions(casadi, n, m, values, jacobians):
+    """A CasADi function z → [f; g] (m rows) whose Jacobian is `jacobians` (dense)."""
+
+    class Jacobian(casadi.Callback):
+        def __init__(self, name):
+            casadi.Callback.__init__(self)
+            self.construct(name, {})
+
+        def get_n_in(self):
+            return 2
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return casadi.Sparsity.dense(n, 1) if i == 0 else casadi.Sparsity.dense(m, 1)
+
+        def get_sparsity_out(self, i):
+            return casadi.Sparsity.dense(m, n)
+
+        def eval(self, arg):
+            grad, jg = jacobians(np.asarray(arg[0], dtype=float).ravel())
+            return [casadi.DM(np.vstack([grad, jg]))]
+
+    class Values(casadi.Callback):
+        def __init__(self, name):
+            casadi.Callback.__init__(self)
+            self.construct(name, {"enable_fd": False})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return casadi.Sparsity.dense(n, 1)
+
+        def get_sparsity_out(self, i):
+            return casadi.Sparsity.dense(m, 1)
+
+        def eval(self, arg):
+            f, g = values(np.asarray(arg[0], dtype=float).ravel())
+            return [casadi.DM(np.concatenate([f, g]))]
+
+        def has_jacobian(self):
+            return True
+
+        def get_jacobian(self, name, inames, onames, opts):
+            self._jacobian = Jacobian(name)  # kept alive with its owner
+            return self._jacobian
+
+    return Values("vault_fg")
+
+
 @dataclasses.dataclass(frozen=True)
 class Solution:
     point: Point
-    success: bool  # SLSQP's own verdict
+    success: bool  # the solver's own verdict
     message: str
-    slsqp_iterations: int | None  # None where the deadline stopped it
+    solver_iterations: int | None  # the solver's count (SLSQP: None where the deadline stopped it)
     wall_s: float
     evaluations: int
     integrations: int

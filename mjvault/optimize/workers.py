@@ -125,7 +125,7 @@ class Workers:
         """`direct.solve_start` of each start, one start per worker at a time.
 
         on_iterations: optional callable(total) told, at least every `interval_s`, how
-        many SLSQP iterations the solves have made so far.
+        many solver iterations the solves have made so far.
         """
         if self.pool is None:
             done = [0]
