@@ -733,3 +733,20 @@ def test_the_search_and_its_workers_run_blas_on_one_thread(tmp_path):
         assert set(_blas_threads(workers.pool.apply(threadpoolctl.threadpool_info)).values()) == {1}
     finally:
         workers.close()
+
+
+def test_ipopt_without_casadi_is_refused_by_name(tmp_path, monkeypatch):
+    """direct_solver = "ipopt" needs the optional casadi; without it the job file is
+    refused at loading, naming the field, not deep inside a solve."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "casadi" else real(name, *a))
+    path = tmp_path / "job.toml"
+    path.write_text('[scenario]\nbase = "benchmark"\n\n[optimizer]\ndirect_solver = "ipopt"\n',
+                    encoding="utf-8")
+    with pytest.raises(ConfigError, match=r'job.toml: optimizer.direct_solver: "ipopt" needs casadi'):
+        load_job(path)
+    monkeypatch.undo()
+    assert load_job(path).settings.direct_solver == "ipopt"
