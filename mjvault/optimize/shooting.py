@@ -20,8 +20,8 @@ A `Model` says how to integrate one interval and how to score the joined pieces:
 The Jacobian is by forward differences that follow the structure: a node state or
 the final time changes one piece, which alone is integrated again; a control
 coordinate changes all of them. Where a perturbed point fails the difference is taken
-backward. SLSQP (scipy) or IPOPT (through CasADi, optional; a limited-memory Hessian) solves the
-lifted problem on the same points and Jacobians.
+backward. SLSQP (scipy) or IPOPT (through CasADi, optional; a limited-memory
+Hessian) solves the lifted problem on the same points and Jacobians.
 """
 
 from __future__ import annotations
@@ -246,16 +246,16 @@ class MultipleShooting:
         deadline_s: wall seconds after which the solve stops at its current iterate.
         callback(point): after each iteration.
         """
-        if solver == "ipopt":
-            return self._solve_ipopt(z0, maxiter=maxiter, tol=ftol, deadline_s=deadline_s,
-                                     callback=callback)
-        if solver != "slsqp":
+        if solver not in ("slsqp", "ipopt"):
             raise ValueError(f"solver: unknown {solver!r} (slsqp or ipopt)")
         start = time.perf_counter()
         z0 = np.asarray(z0, dtype=float)
         first = self.point(z0)
         if first.failed:
             raise ValueError("the starting point cannot be integrated")
+        if solver == "ipopt":
+            return self._solve_ipopt(z0, first, start, maxiter=maxiter, tol=ftol,
+                                     deadline_s=deadline_s, callback=callback)
         last = {"z": z0}
 
         class _Deadline(Exception):
@@ -301,17 +301,12 @@ class MultipleShooting:
         return Solution(point, success, message, nit, time.perf_counter() - start,
                         self.evaluations, self.integrations, self.iterations)
 
-
-    def _solve_ipopt(self, z0, *, maxiter, tol, deadline_s, callback) -> Solution:
+    def _solve_ipopt(self, z0, first: Point, start: float, *, maxiter, tol, deadline_s,
+                     callback) -> Solution:
         """IPOPT (interior point, limited-memory Hessian) through CasADi on the same
         points and Jacobians: f, then g = [eq; ineq] with eq = 0 and ineq ≤ 0."""
         import casadi
 
-        start = time.perf_counter()
-        z0 = np.asarray(z0, dtype=float)
-        first = self.point(z0)
-        if first.failed:
-            raise ValueError("the starting point cannot be integrated")
         n = len(z0)
         n_eq, n_in = len(first.eq), len(first.ineq)
         seen = {"jacobians": self.iterations}
