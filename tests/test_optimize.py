@@ -15,11 +15,13 @@ import json
 import math
 import os
 import pickle
+import re
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +34,7 @@ from mjvault.io.config import ConfigError
 from mjvault.optimize import polish, problem
 from mjvault.optimize.checkpoint import CHECKPOINT_FILE, CheckpointError
 from mjvault.optimize.constraints import FEASIBILITY_TOL
-from mjvault.optimize.job import load_job
+from mjvault.optimize.job import Job, load_job
 from mjvault.optimize.search import optimize
 from mjvault.optimize.slsqp import RESTORE_VIOLATION
 
@@ -801,6 +803,86 @@ def test_direct_from_is_checked_by_name_and_leaves_polish_digests_alone(tmp_path
     search = default.replace_settings(direct_from="search")
     assert search.identity_dict()["optimizer"]["direct_from"] == "search"
     assert search.digest() != default.digest()
+
+
+def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_its_answer(
+        monkeypatch):
+    """direct_relax_hand_Nm: the first solve is of the job with the hand bound narrowing
+    to that value at release, the second of the job itself from the first's torques;
+    where IPOPT's second answer is infeasible, SLSQP tightens from the same torques and
+    the feasible answer is kept; the Outcome counts every solve's iterations. A relaxed
+    answer infeasible for the relaxed job is not a start; off, one solve of the job."""
+    from mjvault.optimize import direct
+
+    calls = []
+    plan = {}  # call number -> (feasible, violation) of its answer; default feasible
+
+    def fake_solve(job, torques, *, solver, **kw):
+        calls.append((job.bounds.hand_torque_release_Nm, solver,
+                      problem.node_basis(job).from_torques(torques)))
+        feasible, violation = plan.get(len(calls), (True, 0.0))
+        answer = problem.node_basis(job).to_torques(np.full(21, 0.01 * len(calls)))
+        return types.SimpleNamespace(
+            torques=answer, vault=types.SimpleNamespace(pole_released=True, height_m=8.0),
+            height_m=8.0, feasible=feasible,
+            evaluation=types.SimpleNamespace(max_violation=violation),
+            solution=types.SimpleNamespace(jacobians=7, wall_s=1.5, success=True, message="ok",
+                                           point=types.SimpleNamespace(defect=0.0)))
+
+    monkeypatch.setattr(direct, "solve", fake_solve)
+    job = Job().replace_settings(method="direct", direct_relax_hand_Nm=200.0,
+                                 direct_solver="ipopt")
+    release = job.bounds.hand_torque_release_Nm
+    x0 = np.full(21, 0.3)
+    out = direct.solve_start(job, x0)
+    (b1, s1, x1), (b2, s2, x2) = calls
+    assert (b1, s1, b2, s2) == (200.0, "ipopt", release, "ipopt")
+    np.testing.assert_allclose(x1, x0)
+    np.testing.assert_allclose(x2, 0.01)  # the relaxed answer
+    np.testing.assert_allclose(out.x, 0.02)  # the second's answer
+    assert out.iterations == 14 and out.wall_s == 3.0 and out.feasible
+
+    calls.clear()
+    plan.update({2: (False, 0.9)})  # IPOPT's tightened answer infeasible
+    out = direct.solve_start(job, x0)
+    assert [(b, s) for b, s, _ in calls] == [(200.0, "ipopt"), (release, "ipopt"),
+                                             (release, "slsqp")]
+    np.testing.assert_allclose(calls[2][2], 0.01)  # SLSQP from the relaxed answer too
+    np.testing.assert_allclose(out.x, 0.03)
+    assert out.feasible and out.iterations == 21
+
+    calls.clear()
+    plan.clear()
+    plan.update({1: (False, 0.5)})  # the relaxed answer is not a vault of the relaxed job
+    direct.solve_start(job, x0)
+    np.testing.assert_allclose(calls[1][2], x0)
+
+    calls.clear()
+    plan.clear()
+    direct.solve_start(job.replace_settings(direct_relax_hand_Nm=0.0), x0)
+    assert [(b, s) for b, s, _ in calls] == [(release, "ipopt")]
+
+
+@pytest.mark.parametrize("value, message", [
+    ("-1.0", "must be zero (off) or more"),
+    ("100.0", "must lie above bounds.hand_torque_release_Nm (100)"),
+    ("700.0", ("must lie above bounds.hand_torque_release_Nm (100) and not above "
+               "bounds.hand_torque_Nm (600), got 700")),
+])
+def test_the_relaxed_hand_narrowing_is_checked_by_name(tmp_path, value, message):
+    path = tmp_path / "job.toml"
+    path.write_text('[scenario]\nbase = "benchmark"\n\n[optimizer]\nmethod = "direct"\n'
+                    f'direct_relax_hand_Nm = {value}\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match=re.escape(f"optimizer.direct_relax_hand_Nm: {message}")):
+        load_job(path)
+
+
+def test_the_relaxed_hand_narrowing_leaves_direct_digests_alone():
+    default = Job().replace_settings(method="direct")
+    assert "direct_relax_hand_Nm" not in default.identity_dict()["optimizer"]
+    relaxed = default.replace_settings(direct_relax_hand_Nm=200.0)
+    assert relaxed.identity_dict()["optimizer"]["direct_relax_hand_Nm"] == 200.0
+    assert relaxed.digest() != default.digest()
 
 
 def test_the_progress_plan_holds_the_direct_solves_iteration_budget(easy_job_file, monkeypatch):

@@ -314,8 +314,23 @@ class Outcome:
     wall_s: float
 
 
+def relaxed(job: Job) -> Job:
+    """The job with its hand bound narrowing to `direct_relax_hand_Nm` at release."""
+    return dataclasses.replace(job, bounds=dataclasses.replace(
+        job.bounds, hand_torque_release_Nm=job.settings.direct_relax_hand_Nm))
+
+
 def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
-    """`solve` from the node-basis point x0 with the job's direct settings."""
+    """`solve` from the node-basis point x0 with the job's direct settings.
+
+    With `direct_relax_hand_Nm` set, the job relaxed (`relaxed`) is solved first, and
+    the job itself from that answer where it is a vault feasible for the relaxed job
+    (from x0 otherwise). Where that second solve ends infeasible by single shooting,
+    SLSQP tightens instead (IPOPT, from a start outside the tightened narrowing,
+    sometimes declares the problem infeasible and ends far from any vault; SLSQP has
+    no such verdict), and the feasible or less violating of the two answers is kept.
+    The Outcome is of the answer kept, with every solve's iterations and wall.
+    """
     s = job.settings
     basis = problem.node_basis(job)
 
@@ -323,12 +338,31 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
         if on_iteration is not None:
             on_iteration(1)
 
-    try:
-        r = solve(job, basis.to_torques(x0), interval_steps=s.direct_interval_steps,
+    spent = [0, 0.0]  # Jacobians, wall s
+
+    def run(j, torques, solver=s.direct_solver):
+        r = solve(j, torques, interval_steps=s.direct_interval_steps,
                   maxiter=s.direct_iterations, deadline_s=s.direct_seconds or None,
-                  callback=callback, solver=s.direct_solver)
+                  callback=callback, solver=solver)
+        spent[0] += r.solution.jacobians
+        spent[1] += r.solution.wall_s
+        return r
+
+    torques = basis.to_torques(x0)
+    try:
+        if s.direct_relax_hand_Nm:
+            first = run(relaxed(job), torques)
+            if first.vault.pole_released and first.feasible:
+                torques = first.torques
+        r = run(job, torques)
+        if s.direct_relax_hand_Nm and not r.feasible and s.direct_solver != "slsqp":
+            again = run(job, torques, solver="slsqp")
+            if (again.feasible, -again.evaluation.max_violation) > (
+                    r.feasible, -r.evaluation.max_violation):
+                r = again
     except ValueError as exc:  # the start does not vault, or cannot be integrated
-        return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False, str(exc), 0, 0.0)
+        return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False, str(exc),
+                       spent[0], spent[1])
     return Outcome(basis.from_torques(r.torques), r.vault.height_m, r.height_m, r.feasible,
                    r.evaluation.max_violation, r.solution.point.defect, r.solution.success,
-                   r.solution.message, r.solution.jacobians, r.solution.wall_s)
+                   r.solution.message, spent[0], spent[1])

@@ -76,6 +76,11 @@ class Settings:
     # highest distinct candidates, as the polish would start from them), the polish
     # skipped. docs/notes/direct-method.md ("Where the direct answers come from").
     direct_from: str = "polish"
+    # Relax and tighten (0: off): each direct solve first solves the job with the hand
+    # bound narrowing to this value at release instead of bounds.hand_torque_release_Nm,
+    # then the job itself from that answer. docs/notes/direct-method.md ("Relaxing the
+    # hand narrowing and tightening it again").
+    direct_relax_hand_Nm: float = 0.0
 
     @property
     def direct_from_search(self) -> bool:
@@ -122,6 +127,9 @@ class Settings:
                          ("direct_iterations", 0)):
             if getattr(self, name) < lo:
                 raise ConfigError(f"optimizer.{name}", f"must be ≥ {lo}, got {getattr(self, name)}")
+        if self.direct_relax_hand_Nm < 0:
+            raise ConfigError("optimizer.direct_relax_hand_Nm",
+                              f"must be zero (off) or more, got {self.direct_relax_hand_Nm}")
         if self.direct_seconds < 0:
             raise ConfigError("optimizer.direct_seconds",
                               f"must be zero (no limit) or more, got {self.direct_seconds}")
@@ -164,6 +172,8 @@ class Job:
             d["optimizer"].pop("direct_solver")  # (added after the sweeps' identities)
         if not self.settings.direct_from_search:
             d["optimizer"].pop("direct_from")
+        if not self.settings.direct_relax_hand_Nm:
+            d["optimizer"].pop("direct_relax_hand_Nm")  # (added after direct_from)
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:
@@ -203,6 +213,13 @@ def load_job(path) -> Job:
                 raise ConfigError(f"bounds.{key}", "a torque-actuated vaulter needs this bound "
                                   "(only muscles, scenario.actuators = \"muscle\", limit "
                                   "themselves)", path=path)
+    relax = settings.direct_relax_hand_Nm
+    if relax and not bounds.hand_torque_release_Nm < relax <= bounds.hand_torque_Nm:
+        raise ConfigError("optimizer.direct_relax_hand_Nm",
+                          f"must lie above bounds.hand_torque_release_Nm "
+                          f"({bounds.hand_torque_release_Nm:g}) and not above "
+                          f"bounds.hand_torque_Nm ({bounds.hand_torque_Nm:g}), got {relax:g}",
+                          path=path)
     return Job(scenario, settings, bounds)
 
 

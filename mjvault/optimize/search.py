@@ -158,8 +158,11 @@ def _polish_budget(s) -> int:
 
 
 def _direct_budget(s) -> int:
-    """Every direct solve's iteration budget, in vaults (0 without the direct method)."""
-    return s.direct_starts * s.direct_iterations * DIRECT_ITERATION_VAULTS \
+    """Every direct solve's iteration budget, in vaults (0 without the direct method;
+    where the hand narrowing is relaxed first, two solves a start and, with IPOPT, a
+    third if the second ends infeasible: `direct.solve_start`)."""
+    stages = (2 if s.direct_solver == "slsqp" else 3) if s.direct_relax_hand_Nm else 1
+    return s.direct_starts * stages * s.direct_iterations * DIRECT_ITERATION_VAULTS \
         if s.method == "direct" else 0
 
 
