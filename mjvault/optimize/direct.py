@@ -288,14 +288,19 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         torques, start = answer, vault
     # The best round: feasible by single shooting first, then the highest (a later
     # grid is not a relaxation of an earlier one, and a round may end unconverged).
-    best = max(rounds, key=lambda r: (r[0].feasible, r[0].vault.height_m
-                                      if r[0].feasible else -r[0].evaluation.max_violation))[0]
+    best = max(rounds, key=lambda r: preference(r[0]))[0]
     solution = dataclasses.replace(
         best.solution, solver_iterations=used if counted else None,
         wall_s=time.perf_counter() - began, evaluations=evaluations,
         integrations=integrations, jacobians=jacobians)
     return dataclasses.replace(best, solution=solution)
 
+
+
+def preference(r: DirectResult):
+    """The order of answers: feasible by single shooting first, then the highest (of
+    infeasible ones, the least violating)."""
+    return (r.feasible, r.vault.height_m if r.feasible else -r.evaluation.max_violation)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -328,7 +333,7 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
     (from x0 otherwise). Where that second solve ends infeasible by single shooting,
     SLSQP tightens instead (IPOPT, from a start outside the tightened narrowing,
     sometimes declares the problem infeasible and ends far from any vault; SLSQP has
-    no such verdict), and the feasible or less violating of the two answers is kept.
+    no such verdict), and the better of the two answers (`preference`) is kept.
     The Outcome is of the answer kept, with every solve's iterations and wall.
     """
     s = job.settings
@@ -356,10 +361,7 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
                 torques = first.torques
         r = run(job, torques)
         if s.direct_relax_hand_Nm and not r.feasible and s.direct_solver != "slsqp":
-            again = run(job, torques, solver="slsqp")
-            if (again.feasible, -again.evaluation.max_violation) > (
-                    r.feasible, -r.evaluation.max_violation):
-                r = again
+            r = max(r, run(job, torques, solver="slsqp"), key=preference)
     except ValueError as exc:  # the start does not vault, or cannot be integrated
         return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False, str(exc),
                        spent[0], spent[1])
