@@ -11,6 +11,7 @@ from conftest import example_torques
 from mjvault.core.scenario import BENCHMARK
 from mjvault.core.sim.simulator import Simulator
 from mjvault.optimize import direct, problem
+from mjvault.optimize.constraints import Bounds
 from mjvault.optimize.job import Job
 from mjvault.optimize.shooting import Layout, MultipleShooting
 
@@ -294,3 +295,70 @@ def test_free_controls_on_the_bound_in_every_round_end_in_their_own_space(monkey
     for layout, _ in layouts:  # the knots reach every grid's latest release
         assert (layout.n_controls // 3 - 1) * space.step_s >= layout.t_bounds[1]
     assert r.torques.knots * 3 in {layout.n_controls for layout, _ in layouts}
+
+
+# ---------------------------------------------------------------------------------------
+# The best iterate: a solver can pass through an optimum without declaring it and walk
+# away from it (IPOPT with a limited-memory Hessian, until its iteration limit).
+
+
+def _point(z, f, violation=0.0, failed=False):
+    from mjvault.optimize.shooting import Point
+
+    return Point(np.asarray(z, dtype=float), f, np.array([violation]), np.array([-1.0]), [],
+                 failed)
+
+
+def test_the_best_iterate_is_the_lowest_feasible_one_and_only_where_it_beats_the_last():
+    from mjvault.optimize.shooting import FEASIBLE_VIOLATION, _BestIterate
+
+    best = _BestIterate()
+    for p in (_point([1], -2.0), _point([2], -5.0, violation=10 * FEASIBLE_VIOLATION),
+              _point([3], -9.0, failed=True), _point([4], -1.0)):
+        best.note(p)
+    assert best.point.z.tolist() == [1.0]  # not the infeasible or failed lower ones
+    assert best.better_than(_point([5], -1.5)).z.tolist() == [1.0]  # feasible, but higher f
+    assert best.better_than(_point([6], -3.0)) is None  # the last is better
+    assert best.better_than(_point([7], -9.0, violation=1.0)).z.tolist() == [1.0]
+    assert best.better_than(_point([1], -2.0)) is None  # it is the last
+
+
+LOOSE = Job(scenario=BENCHMARK, bounds=Bounds(
+    hand_torque_Nm=1e4, hand_torque_release_Nm=1e4, shoulder_torque_Nm=1e4, hip_torque_Nm=1e4,
+    shoulder_power_W=None, hip_power_W=None, shoulder_min_rad=-10.0, shoulder_max_rad=10.0,
+    hip_min_rad=-10.0, hip_max_rad=10.0, bar_x_min_m=-100.0, bar_x_max_m=100.0))
+
+
+def _weaker(layout, z):
+    z[:21] *= 0.2  # torques at a fifth: a lower vault
+    return z
+
+
+def _fake_best(monkeypatch, last, best):
+    """MultipleShooting.solve replaced: its last iterate last(layout, z0), its best
+    feasible iterate best(layout, z0)."""
+    from mjvault.optimize import shooting
+
+    def fake_solve(self, z0, *, maxiter, deadline_s=None, callback=None, solver="slsqp"):
+        z0 = np.array(z0, dtype=float)
+        return shooting.Solution(self.point(last(self.layout, z0.copy())), False, "limit", 7,
+                                 0.0, 1, 1, 8, self.point(best(self.layout, z0.copy())))
+
+    monkeypatch.setattr(shooting.MultipleShooting, "solve", fake_solve)
+
+
+@pytest.mark.parametrize("case", ["higher", "lower", "infeasible"])
+def test_a_higher_feasible_iterate_passed_through_is_the_answer(monkeypatch, case):
+    """The answer is the best feasible iterate where single shooting finds it feasible
+    and higher than the last iterate by BEST_ITERATE_GAIN_M; otherwise the last."""
+    job = JOB if case == "infeasible" else LOOSE  # the example vault breaks the benchmark's bounds
+    start = problem.vault(job.scenario, example_torques())
+    if case == "lower":
+        _fake_best(monkeypatch, last=lambda layout, z: z, best=_weaker)
+    else:
+        _fake_best(monkeypatch, last=_weaker, best=lambda layout, z: z)
+    r = direct.solve(job, example_torques(), maxiter=100)
+    taken = case == "higher"
+    assert r.solution.message == ("limit (best iterate)" if taken else "limit")
+    at_start = r.vault.height_m == pytest.approx(start.height_m, abs=1e-9)
+    assert at_start == (case != "infeasible")

@@ -47,6 +47,11 @@ CONTROL_BOX = 2.0
 # with T on either bound is transcribed again around its own vault with one node more
 # (or fewer) and solved on from there, at most this many transcriptions a solve.
 REGRID_ROUNDS = 5
+# The best feasible iterate a solve passed through is its answer instead of the last
+# iterate where the last is infeasible or this much lower (single shooting's heights):
+# at a converged answer the two agree to ~1e-9 m (docs/notes/direct-method.md, "The
+# best iterate").
+BEST_ITERATE_GAIN_M = 1e-6
 REGRID_TOL_S = 1e-6  # T this close to a bound is on it (IPOPT relaxes bounds by ~1e-8)
 
 
@@ -263,12 +268,9 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         evaluations += solution.evaluations
         integrations += solution.integrations
         jacobians += solution.jacobians
-        u, _, t_final = ms.layout.split(solution.point.z)
-        answer = space.controls(u)
-        vault = problem.vault(job.scenario, answer)
-        rounds.append((DirectResult(answer, -solution.point.f * HEIGHT_SCALE_M, vault,
-                                    problem.score(job.scenario, vault, job.bounds), solution,
-                                    ms.layout.intervals), ms.layout.node_times))
+        result, t_final = _answer(job, space, ms, solution)
+        answer, vault, solution = result.torques, result.vault, result.solution
+        rounds.append((result, ms.layout.node_times))
         lo, hi = ms.layout.t_bounds
         if t_final >= hi - REGRID_TOL_S:
             place_at = hi  # one node more
@@ -295,6 +297,30 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         integrations=integrations, jacobians=jacobians)
     return dataclasses.replace(best, solution=solution)
 
+
+
+def _answer(job: Job, space, ms, solution) -> tuple[DirectResult, float]:
+    """A round's answer, simulated by single shooting, and its final time: the last
+    iterate, or the best feasible one the solver passed through (`Solution.best`)
+    where that one is higher by BEST_ITERATE_GAIN_M or the last is infeasible."""
+    def result(sol):
+        u, _, t_final = ms.layout.split(sol.point.z)
+        answer = space.controls(u)
+        vault = problem.vault(job.scenario, answer)
+        return DirectResult(answer, -sol.point.f * HEIGHT_SCALE_M, vault,
+                            problem.score(job.scenario, vault, job.bounds), sol,
+                            ms.layout.intervals), t_final
+
+    last = result(solution)
+    if solution.best is None:
+        return last
+    best = result(dataclasses.replace(solution, point=solution.best,
+                                      message=f"{solution.message} (best iterate)"))
+    if not best[0].feasible:
+        return last
+    if last[0].feasible and best[0].vault.height_m < last[0].vault.height_m + BEST_ITERATE_GAIN_M:
+        return last
+    return best
 
 
 def preference(r: DirectResult):

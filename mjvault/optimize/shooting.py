@@ -39,6 +39,10 @@ FD_STEP = 1e-6  # forward-difference step in the scaled variables
 # the brachistochrone test (23 variables) 6 and 20 stop at 500 iterations, 50 converges in 31.
 IPOPT_HISTORY = 50
 FAILED = 10.0  # defect and constraint values of a point whose integration failed
+# An iterate is feasible for the lifted problem within this violation (defects and
+# g): IPOPT's `constr_viol_tol` here, so that both solvers' best iterates
+# (`Solution.best`) mean the same.
+FEASIBLE_VIOLATION = 1e-8
 
 
 class Model(Protocol):
@@ -279,8 +283,11 @@ class MultipleShooting:
         def ineq_jac(z):
             return -self.jacobian(z)[2]
 
+        best = _BestIterate()
+
         def on_iteration(z):
             last["z"] = np.array(z, dtype=float)
+            best.note(self.point(z))
             if callback is not None:
                 callback(self.point(z))
             if deadline_s is not None and time.perf_counter() - start > deadline_s:
@@ -299,7 +306,8 @@ class MultipleShooting:
             pass
         point = self.point(last["z"])
         return Solution(point, success, message, nit, time.perf_counter() - start,
-                        self.evaluations, self.integrations, self.iterations)
+                        self.evaluations, self.integrations, self.iterations,
+                        best.better_than(point))
 
     def _solve_ipopt(self, z0, first: Point, start: float, *, maxiter, tol, deadline_s,
                      callback) -> Solution:
@@ -310,8 +318,10 @@ class MultipleShooting:
         n = len(z0)
         n_eq, n_in = len(first.eq), len(first.ineq)
         seen = {"jacobians": self.iterations}
+        best = _BestIterate()
 
         def on_jacobian(z):
+            best.note(self.point(z))
             if callback is not None and self.iterations > seen["jacobians"]:
                 seen["jacobians"] = self.iterations
                 callback(self.point(z))
@@ -331,7 +341,7 @@ class MultipleShooting:
         lbx, ubx = zip(*[(-np.inf if lo is None else lo, np.inf if hi is None else hi)
                          for lo, hi in self.layout.bounds()])
         opts = {"ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": maxiter,
-                "ipopt.tol": tol, "ipopt.constr_viol_tol": 1e-8,
+                "ipopt.tol": tol, "ipopt.constr_viol_tol": FEASIBLE_VIOLATION,
                 "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.limited_memory_max_history": max(IPOPT_HISTORY, n)}
         if deadline_s is not None:
@@ -346,7 +356,7 @@ class MultipleShooting:
         point = self.point(np.asarray(r["x"], dtype=float).ravel())
         return Solution(point, success, status, int(stats.get("iter_count", 0)),
                         time.perf_counter() - start, self.evaluations, self.integrations,
-                        self.iterations)
+                        self.iterations, best.better_than(point))
 
 
 def _ipopt_functions(casadi, n, m, values, jacobians):
@@ -414,3 +424,28 @@ class Solution:
     evaluations: int
     integrations: int
     jacobians: int
+    # The iterate of lowest f within FEASIBLE_VIOLATION that the solve passed through,
+    # where the last iterate is infeasible or higher in f (None otherwise): a solver can reach
+    # an optimum without declaring it and walk away from it (IPOPT with a
+    # limited-memory Hessian, until its iteration limit).
+    best: Point | None = None
+
+
+class _BestIterate:
+    """The feasible iterate of lowest f seen so far."""
+
+    def __init__(self):
+        self.point: Point | None = None
+
+    def note(self, p: Point) -> None:
+        if not p.failed and p.violation <= FEASIBLE_VIOLATION and (
+                self.point is None or p.f < self.point.f):
+            self.point = p
+
+    def better_than(self, last: Point) -> Point | None:
+        """The best iterate, where the last one is infeasible or higher in f."""
+        best = self.point
+        if best is None or best.z.tobytes() == last.z.tobytes():
+            return None
+        last_feasible = not last.failed and last.violation <= FEASIBLE_VIOLATION
+        return None if last_feasible and best.f >= last.f else best
