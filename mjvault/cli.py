@@ -592,10 +592,17 @@ def _run_optimize(args) -> int:
         f"{_step_line(result.step_check)}\n"
         f"evaluations     {result.evaluations} in {result.wall_s:.1f} s (seed {result.seed})\n"
         + (f"direct          {result.levels.text()}\n" if result.direct else "")
+        + (f"searches        {_searches_line(result.searches)}\n" if result.searches else "")
         + f"wrote           {out_dir}/result.json, torques.json, trajectory.csv, history.csv"
     )
     _after_run(args, out_dir)
     return 0
+
+
+def _searches_line(searches) -> str:
+    """Each independent search's height (seed), the chosen one marked."""
+    return ", ".join(f"{s.height_m:.4f} m{' (chosen)' if s.chosen else ''}"
+                     f"{'' if s.feasible else ' infeasible'} (seed {s.seed})" for s in searches)
 
 
 def _run_sweep(args) -> int:

@@ -649,3 +649,19 @@ def test_validate_beam_chain_shows_its_progress(tmp_path):
     assert any("static chain of 8 links" in x for x in lines)
     assert any("chain vault 18 of 18" in x for x in lines), lines
     json.loads(proc.stdout)
+
+
+def test_removing_a_run_removes_its_further_searches_checkpoints_and_nothing_else(tmp_path):
+    """--overwrite's removal (rundir.remove_run): the run's files and search-*/ of
+    independent searches (optimizer.searches), emptied directories removed; a file of
+    the user's in one stays, with its directory."""
+    from mjvault.io import rundir
+
+    (tmp_path / rundir.CHECKPOINT_FILE).write_bytes(b"x")
+    for k in (2, 3):
+        (tmp_path / f"search-{k}").mkdir()
+        (tmp_path / f"search-{k}" / rundir.CHECKPOINT_FILE).write_bytes(b"x")
+    (tmp_path / "search-3" / "notes.txt").write_text("mine", encoding="utf-8")
+    rundir.remove_run(tmp_path)
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == [
+        "search-3", "search-3/notes.txt"]

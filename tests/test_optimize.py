@@ -915,3 +915,62 @@ def test_the_progress_plan_holds_the_direct_solves_iteration_budget(easy_job_fil
         before[-1].evaluations + 30 * search.DIRECT_ITERATION_VAULTS]
     assert all(status.evaluations <= status.planned for status in seen)
     assert res.evaluations >= before[-1].evaluations  # history and result count vaults only
+
+
+# --- independent searches ----------------------------------------------------------------
+
+def test_further_searches_have_their_own_seeds_the_first_the_jobs():
+    from mjvault.optimize.search import SEARCH_SEED_MODULUS, search_seed
+
+    assert search_seed(7, 0) == 7
+    seeds = {search_seed(s, k) for s in range(1, 11) for k in (1, 2, 3)}
+    assert len(seeds) == 30  # no two searches of nearby seeds share one
+    assert all(0 <= s < SEARCH_SEED_MODULUS for s in seeds)
+    assert search_seed(7, 2) == search_seed(7, 2)
+
+
+def test_searches_are_checked_by_name_and_one_leaves_digests_alone(tmp_path):
+    path = tmp_path / "job.toml"
+    path.write_text('[scenario]\nbase = "benchmark"\n\n[optimizer]\nsearches = 0\n',
+                    encoding="utf-8")
+    with pytest.raises(ConfigError, match=re.escape("optimizer.searches: must be ≥ 1, got 0")):
+        load_job(path)
+    default = Job()
+    assert "searches" not in default.identity_dict()["optimizer"]
+    assert default.replace_settings(searches=3).digest() != default.digest()
+
+
+def test_independent_searches_give_the_best_of_their_results_and_resume(
+        easy_job_file, tmp_path):
+    """searches = 2: the first search is the job itself, the second the job from its
+    own seed (each to the bit), checkpointed in search-2/; the result is the better of
+    the two with the work of both; a resume of the finished run repeats it."""
+    from mjvault.optimize.search import search_seed
+
+    job = load_job(easy_job_file).replace_settings(
+        starts=1, seed_evaluations=64, screen_evaluations=32, evaluations=64,
+        slsqp_iterations=0, searches=2)
+    result = optimize(job, out_dir=tmp_path)
+    first, second = result.searches
+    for summary, seed in ((first, 1), (second, search_seed(1, 1))):
+        alone = optimize(job.replace_settings(searches=1, seed=seed))
+        assert (summary.seed, summary.height_m, summary.evaluations) == (
+            seed, alone.height_m, alone.evaluations)
+    assert first.height_m != second.height_m  # two searches, not one twice
+    assert (tmp_path / "search-2" / CHECKPOINT_FILE).is_file()
+    assert [first.chosen, second.chosen].count(True) == 1
+    chosen = first if first.chosen else second
+    assert result.height_m == chosen.height_m
+    assert result.seed == 1 and result.evaluations == first.evaluations + second.evaluations
+    evals = [row.evaluations for row in result.history]
+    assert evals == sorted(evals) and evals[-1] == result.evaluations
+    from mjvault.io import rundir
+
+    rundir.write_optimization(tmp_path, job=job, result=result)
+    written = json.loads((tmp_path / "result.json").read_text())["searches"]
+    assert [(w["seed"], w["height_m"], w["chosen"]) for w in written] == [
+        (s.seed, s.height_m, s.chosen) for s in result.searches]
+    again = optimize(job, out_dir=tmp_path, resume=True)
+    assert comparable(again) == comparable(result)
+    assert [dataclasses.replace(s, wall_s=0.0) for s in again.searches] == [
+        dataclasses.replace(s, wall_s=0.0) for s in result.searches]

@@ -355,6 +355,10 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
         # The levels those solves converged to and how likely another start finds a
         # new one (mjvault.optimize.levels; expected_optima null while undefined).
         record["levels"] = result.levels.as_dict()
+    if getattr(result, "searches", ()):
+        # Each independent search (optimizer.searches > 1): its seed and own result;
+        # the checkpoint of search k + 1 is in search-<k + 1>/ (the first's here).
+        record["searches"] = [dataclasses.asdict(summary) for summary in result.searches]
     files = {
         TORQUES_FILE: dumps_json(result.torques.to_json_dict(job.scenario.actuators)),
         TRAJECTORY_FILE: trajectory_csv(vault.trajectory),
@@ -379,10 +383,16 @@ def run_files(run_dir) -> list[Path]:
 
 def remove_run(run_dir) -> None:
     """Remove the run `run_dir` holds (result.json first, so it never looks complete),
-    and the figures `mjvault plot` made of it; nothing else."""
+    the checkpoints of its further searches (search-*/, removed where then empty), and
+    the figures `mjvault plot` made of it; nothing else."""
     run_dir = Path(run_dir)
     for path in run_files(run_dir):
         path.unlink()
+    for search in sorted(run_dir.glob("search-*")):
+        if (search / CHECKPOINT_FILE).is_file():
+            (search / CHECKPOINT_FILE).unlink()
+        if search.is_dir() and not any(search.iterdir()):
+            search.rmdir()
     figures = run_dir / "figures"
     for name in FIGURE_NAMES:
         for ext in ("png", "svg"):

@@ -81,6 +81,10 @@ class Settings:
     # then the job itself from that answer. docs/notes/direct-method.md ("Relaxing the
     # hand narrowing and tightening it again").
     direct_relax_hand_Nm: float = 0.0
+    # Independent searches (1: one): the whole optimisation (search, polish or direct
+    # solves) run again from further seeds derived from `seed` (`search_seed`), the
+    # result the best of them. docs/notes/direct-method.md ("Independent searches").
+    searches: int = 1
 
     @property
     def direct_from_search(self) -> bool:
@@ -91,7 +95,7 @@ class Settings:
         ints = ("seed", "workers", "popsize", "starts", "restarts", "seed_evaluations",
                 "screen_evaluations", "evaluations", "polish_starts", "slsqp_iterations",
                 "slsqp_rounds", "slsqp_evaluations", "direct_starts", "direct_interval_steps",
-                "direct_iterations")
+                "direct_iterations", "searches")
         if self.method not in METHODS:
             raise ConfigError("optimizer.method",
                               f"must be one of {', '.join(METHODS)}, got {self.method!r}")
@@ -124,7 +128,7 @@ class Settings:
                          ("screen_evaluations", 1), ("evaluations", 0), ("slsqp_iterations", 0),
                          ("polish_starts", 1), ("slsqp_rounds", 1), ("slsqp_evaluations", 1),
                          ("seed", 0), ("direct_starts", 1), ("direct_interval_steps", 1),
-                         ("direct_iterations", 0)):
+                         ("direct_iterations", 0), ("searches", 1)):
             if getattr(self, name) < lo:
                 raise ConfigError(f"optimizer.{name}", f"must be ≥ {lo}, got {getattr(self, name)}")
         if self.direct_relax_hand_Nm < 0:
@@ -158,8 +162,9 @@ class Job:
         """`as_dict` without the settings that cannot touch this job's result: a
         torque-actuated job's muscle settings, the grip where it is the thesis'
         hinge, a single-shooting job's direct solver, and direct solves started from
-        the polish (so the digests and sweep identities of those jobs stay what they
-        were before the muscles, the clamped grip, IPOPT and `direct_from`)."""
+        the polish, the relaxed stage when off and one search (so the digests and sweep
+        identities of those jobs stay what they were before the muscles, the clamped
+        grip, IPOPT, `direct_from`, `direct_relax_hand_Nm` and `searches`)."""
         d = self.as_dict()
         if self.scenario.actuators == "torque":
             for key in ("actuators", "muscle_strength"):
@@ -174,6 +179,8 @@ class Job:
             d["optimizer"].pop("direct_from")
         if not self.settings.direct_relax_hand_Nm:
             d["optimizer"].pop("direct_relax_hand_Nm")  # (added after direct_from)
+        if self.settings.searches == 1:
+            d["optimizer"].pop("searches")  # (added after direct_relax_hand_Nm)
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:

@@ -51,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import os
 import time
 
 import numpy as np
@@ -103,6 +104,8 @@ class OptimizeResult:
     polish_starts: tuple[np.ndarray, ...] = dataclasses.field(repr=False, compare=False)
     # With method = "direct": each direct solve, in start order.
     direct: tuple[direct.Outcome, ...] = dataclasses.field(default=(), repr=False, compare=False)
+    # With `searches` > 1: each search's own result, in order (`SearchSummary`).
+    searches: tuple = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
     def levels(self) -> levels.Levels:
@@ -193,7 +196,12 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
       every 2 s of the polish.
     initial_torques: start the open-loop phases from these torques instead of a
       feedback-tracker seed (one start; e.g. the thesis' robustness test, Fig. 24).
+
+    With `searches` > 1 the whole optimisation runs once per search (`independent`).
     """
+    if job.settings.searches > 1:
+        return independent(job, out_dir=out_dir, resume=resume, progress=progress,
+                           initial_torques=initial_torques)
     digest = job.digest()
     if initial_torques is not None:
         digest += "-" + hashlib.sha256(repr(initial_torques.as_vector()).encode()).hexdigest()[:8]
@@ -214,6 +222,99 @@ def optimize(job: Job, *, out_dir=None, resume: bool = False, progress=None,
     # result depends on the order the linear algebra sums in (workers.one_blas_thread).
     with threadpoolctl.threadpool_limits(limits=1, user_api="blas"):
         return _optimize(job, state, out_dir, progress, record)
+
+
+# Seeds of searches after the first are drawn below this, leaving room under 2**32
+# for the offsets each search adds to its seed (its tracker starts and phases).
+SEARCH_SEED_MODULUS = 2**30
+
+
+def search_seed(seed: int, k: int) -> int:
+    """The seed of search k (0-based): the job's own for the first, then one drawn from
+    numpy's SeedSequence of (seed, k), so that the searches of nearby seeds differ."""
+    if k == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, k]).generate_state(1)[0] % SEARCH_SEED_MODULUS)
+
+
+def search_dir(out_dir, k: int):
+    """Where search k checkpoints: the run directory itself for the first (a job of one
+    search is unchanged), `search-<k + 1>` in it for the others."""
+    return out_dir if k == 0 else os.path.join(out_dir, f"search-{k + 1}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchSummary:
+    """One search's own result, as result.json lists it."""
+
+    seed: int
+    height_m: float
+    feasible: bool
+    max_violation: float
+    converged: bool  # its height converged at the step (problem.STEP_CHECK_HEIGHT_M)
+    evaluations: int
+    wall_s: float
+    direct_solves: int
+    chosen: bool  # the optimisation's result is this search's
+
+
+def _rank(r: OptimizeResult):
+    """The order of the searches' results: feasible first, then converged at the step,
+    then the highest (of infeasible ones, the least violating)."""
+    converged = abs(r.step_check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
+    return (r.feasible, converged, r.height_m if r.feasible else -r.max_violation)
+
+
+def independent(job: Job, *, out_dir=None, resume: bool = False, progress=None,
+                initial_torques: Poly6Torques | None = None) -> OptimizeResult:
+    """`searches` whole optimisations of the job, one after another, search k with
+    seed `search_seed(seed, k)` and its checkpoint in `search_dir(out_dir, k)`; the
+    result is the best by `_rank`, with the evaluations, wall, history, polish starts
+    and direct solves of all of them (the levels over every search's solves). Each
+    search resumes from its own checkpoint; one not begun starts afresh.
+
+    One search's polish or direct starts are candidates of one CMA-ES run and share
+    the region it ended in; each further search samples those regions again
+    (docs/notes/direct-method.md, "Independent searches").
+    """
+    n = job.settings.searches
+    jobs = [job.replace_settings(seed=search_seed(job.settings.seed, k), searches=1)
+            for k in range(n)]
+    per_search = planned_evaluations(jobs[0])
+    results: list[OptimizeResult] = []
+    for k, sub in enumerate(jobs):
+        where = None if out_dir is None else search_dir(out_dir, k)
+        if where is not None:
+            os.makedirs(where, exist_ok=True)
+        again = resume and where is not None and os.path.isfile(
+            os.path.join(where, checkpoint.CHECKPOINT_FILE))
+        before = sum(r.evaluations for r in results)
+
+        def relay(status, k=k, before=before):
+            progress(Status(status.phase, before + status.evaluations,
+                            before + status.planned + (n - k - 1) * per_search,
+                            f"search {k + 1}/{n} | {status.line}"))
+
+        results.append(optimize(sub, out_dir=where, resume=again,
+                                progress=None if progress is None else relay,
+                                initial_torques=initial_torques))
+    best = max(range(n), key=lambda k: _rank(results[k]))
+    history, evaluations, wall = [], 0, 0.0
+    for r in results:
+        history += [dataclasses.replace(row, evaluations=row.evaluations + evaluations,
+                                        wall_s=row.wall_s + wall) for row in r.history]
+        evaluations += r.evaluations
+        wall += r.wall_s
+    summaries = tuple(SearchSummary(
+        seed=sub.settings.seed, height_m=r.height_m, feasible=r.feasible,
+        max_violation=r.max_violation, converged=_rank(r)[1], evaluations=r.evaluations,
+        wall_s=r.wall_s, direct_solves=len(r.direct), chosen=k == best)
+        for k, (sub, r) in enumerate(zip(jobs, results)))
+    return dataclasses.replace(
+        results[best], evaluations=evaluations, wall_s=wall, seed=job.settings.seed,
+        history=tuple(history),
+        polish_starts=tuple(x for r in results for x in r.polish_starts),
+        direct=tuple(o for r in results for o in r.direct), searches=summaries)
 
 
 def _optimize(job: Job, state: SearchState, out_dir, progress, record) -> OptimizeResult:
