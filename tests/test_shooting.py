@@ -341,7 +341,7 @@ def _fake_best(monkeypatch, last, best):
 
     def fake_solve(self, z0, *, maxiter, deadline_s=None, callback=None, solver="slsqp"):
         z0 = np.array(z0, dtype=float)
-        return shooting.Solution(self.point(last(self.layout, z0.copy())), False, "limit", 7,
+        return shooting.Solution(self.point(last(self.layout, z0.copy())), True, "limit", 7,
                                  0.0, 1, 1, 8, self.point(best(self.layout, z0.copy())))
 
     monkeypatch.setattr(shooting.MultipleShooting, "solve", fake_solve)
@@ -360,5 +360,6 @@ def test_a_higher_feasible_iterate_passed_through_is_the_answer(monkeypatch, cas
     r = direct.solve(job, example_torques(), maxiter=100)
     taken = case == "higher"
     assert r.solution.message == ("limit (best iterate)" if taken else "limit")
+    assert r.solution.success == (not taken)  # the verdict was of the last iterate
     at_start = r.vault.height_m == pytest.approx(start.height_m, abs=1e-9)
     assert at_start == (case != "infeasible")

@@ -314,7 +314,8 @@ def _answer(job: Job, space, ms, solution) -> tuple[DirectResult, float]:
     last = result(solution)
     if solution.best is None:
         return last
-    best = result(dataclasses.replace(solution, point=solution.best,
+    # Not the point the solver's verdict is of: no converged answer, whatever it said.
+    best = result(dataclasses.replace(solution, point=solution.best, success=False,
                                       message=f"{solution.message} (best iterate)"))
     if not best[0].feasible:
         return last
