@@ -50,7 +50,7 @@ REGRID_ROUNDS = 5
 # The best feasible iterate a solve passed through is its answer instead of the last
 # iterate where the last is infeasible or this much lower (single shooting's heights):
 # at a converged answer the two agree to ~1e-9 m (docs/notes/direct-method.md, "The
-# best iterate").
+# relaxed stage's cost, and the best iterate").
 BEST_ITERATE_GAIN_M = 1e-6
 REGRID_TOL_S = 1e-6  # T this close to a bound is on it (IPOPT relaxes bounds by ~1e-8)
 
