@@ -258,18 +258,23 @@ class SearchSummary:
     chosen: bool  # the optimisation's result is this search's
 
 
-def _rank(r: OptimizeResult):
-    """The order of the searches' results: feasible first, then converged at the step,
-    then the highest (of infeasible ones, the least violating)."""
-    converged = abs(r.step_check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
-    return (r.feasible, converged, r.height_m if r.feasible else -r.max_violation)
+def _best_search(results: list[OptimizeResult]) -> int:
+    """The search whose result is kept: of the feasible ones the highest converged at
+    the step (`polish.converged_best`, the rule of the polish's and the direct phase's
+    choice), else the least violating."""
+    feasible = [k for k, r in enumerate(results) if r.feasible]
+    if not feasible:
+        return min(range(len(results)), key=lambda k: results[k].max_violation)
+    (_, best), _ = polish.converged_best([(results[k].height_m, k) for k in feasible],
+                                         lambda k: results[k].step_check.height_change_m)
+    return best
 
 
 def independent(job: Job, *, out_dir=None, resume: bool = False, progress=None,
                 initial_torques: Poly6Torques | None = None) -> OptimizeResult:
     """`searches` whole optimisations of the job, one after another, search k with
     seed `search_seed(seed, k)` and its checkpoint in `search_dir(out_dir, k)`; the
-    result is the best by `_rank`, with the evaluations, wall, history, polish starts
+    result is the best (`_best_search`), with the evaluations, wall, history, polish starts
     and direct solves of all of them (the levels over every search's solves). Each
     search resumes from its own checkpoint; one not begun starts afresh.
 
@@ -298,7 +303,7 @@ def independent(job: Job, *, out_dir=None, resume: bool = False, progress=None,
         results.append(optimize(sub, out_dir=where, resume=again,
                                 progress=None if progress is None else relay,
                                 initial_torques=initial_torques))
-    best = max(range(n), key=lambda k: _rank(results[k]))
+    best = _best_search(results)
     history, evaluations, wall = [], 0, 0.0
     for r in results:
         history += [dataclasses.replace(row, evaluations=row.evaluations + evaluations,
@@ -307,7 +312,9 @@ def independent(job: Job, *, out_dir=None, resume: bool = False, progress=None,
         wall += r.wall_s
     summaries = tuple(SearchSummary(
         seed=sub.settings.seed, height_m=r.height_m, feasible=r.feasible,
-        max_violation=r.max_violation, converged=_rank(r)[1], evaluations=r.evaluations,
+        max_violation=r.max_violation,
+        converged=abs(r.step_check.height_change_m) < problem.STEP_CHECK_HEIGHT_M,
+        evaluations=r.evaluations,
         wall_s=r.wall_s, direct_solves=len(r.direct), chosen=k == best)
         for k, (sub, r) in enumerate(zip(jobs, results)))
     return dataclasses.replace(
