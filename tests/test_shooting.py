@@ -310,9 +310,9 @@ def _point(z, f, violation=0.0, failed=False):
 
 
 def test_the_best_iterate_is_the_lowest_feasible_one_and_only_where_it_beats_the_last():
-    from mjvault.optimize.shooting import FEASIBLE_VIOLATION, _BestIterate
+    from mjvault.optimize.shooting import FEASIBLE_VIOLATION, BestIterate
 
-    best = _BestIterate()
+    best = BestIterate()
     for p in (_point([1], -2.0), _point([2], -5.0, violation=10 * FEASIBLE_VIOLATION),
               _point([3], -9.0, failed=True), _point([4], -1.0)):
         best.note(p)

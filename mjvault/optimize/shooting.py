@@ -283,7 +283,7 @@ class MultipleShooting:
         def ineq_jac(z):
             return -self.jacobian(z)[2]
 
-        best = _BestIterate()
+        best = BestIterate()
 
         def on_iteration(z):
             last["z"] = np.array(z, dtype=float)
@@ -318,7 +318,7 @@ class MultipleShooting:
         n = len(z0)
         n_eq, n_in = len(first.eq), len(first.ineq)
         seen = {"jacobians": self.iterations}
-        best = _BestIterate()
+        best = BestIterate()
 
         def on_jacobian(z):
             best.note(self.point(z))
@@ -431,7 +431,7 @@ class Solution:
     best: Point | None = None
 
 
-class _BestIterate:
+class BestIterate:
     """The feasible iterate of lowest f seen so far."""
 
     def __init__(self):
