@@ -684,7 +684,8 @@ def test_the_direct_method_follows_the_polish_and_resumes_after_sigkill(referenc
     result = json.loads((whole / "result.json").read_text(encoding="utf-8"))
     single = json.loads((reference_run / "result.json").read_text(encoding="utf-8"))
     (solve,) = result["direct"]
-    assert solve["iterations"] >= 1 and solve["feasible"]
+    # (40 iterations end feasible on some CPUs and not on others: both are checked below.)
+    assert solve["iterations"] >= 1
     # One solve: one level if it converged, none if not; no estimate from one solve.
     counted = solve["converged"] and solve["feasible"]
     assert result["levels"]["solves"] == 1
@@ -696,7 +697,10 @@ def test_the_direct_method_follows_the_polish_and_resumes_after_sigkill(referenc
     assert result["height_m"] >= single["height_m"]
     rows = history_without_wall_time(whole)
     assert [r["phase"] for r in rows[-2:]] == ["direct", "select"]
-    if int(rows[-1]["passed_over"] or 0) == 0:
+    if not solve["feasible"]:
+        # An answer single shooting finds infeasible is never the result.
+        assert result["height_m"] == pytest.approx(single["height_m"], abs=1e-9)
+    elif int(rows[-1]["passed_over"] or 0) == 0:
         # (The answer's node coordinates map back to torques to the last bits.)
         assert result["height_m"] == pytest.approx(max(single["height_m"], solve["height_m"]),
                                                    abs=1e-9)
