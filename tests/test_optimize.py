@@ -686,6 +686,11 @@ def test_the_direct_method_follows_the_polish_and_resumes_after_sigkill(referenc
     (solve,) = result["direct"]
     # (40 iterations end feasible on some CPUs and not on others: both are checked below.)
     assert solve["iterations"] >= 1
+    # Where its time went: one stage (nothing relaxed), its rounds, the answer's round.
+    (stage,) = solve["stages"]
+    assert stage["name"] == "solve" and stage["height_m"] == solve["height_m"]
+    assert stage["rounds"][stage["kept"]]["height_m"] == solve["height_m"]
+    assert stage["wall_s"] <= solve["wall_s"]
     # One solve: one level if it converged, none if not; no estimate from one solve.
     counted = solve["converged"] and solve["feasible"]
     assert result["levels"]["solves"] == 1
@@ -814,7 +819,8 @@ def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_it
     """direct_relax_hand_Nm: the first solve is of the job with the hand bound narrowing
     to that value at release, the second of the job itself from the first's torques;
     where IPOPT's second answer is infeasible, SLSQP tightens from the same torques and
-    the feasible answer is kept; the Outcome counts every solve's iterations. A relaxed
+    the feasible answer is kept; the Outcome counts every solve's iterations and names
+    each solve as a stage (where a start's time went). A relaxed
     answer infeasible for the relaxed job is not a start; off, one solve of the job."""
     from mjvault.optimize import direct
 
@@ -828,7 +834,7 @@ def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_it
         answer = problem.node_basis(job).to_torques(np.full(21, 0.01 * len(calls)))
         return types.SimpleNamespace(
             torques=answer, vault=types.SimpleNamespace(pole_released=True, height_m=8.0),
-            height_m=8.0, feasible=feasible,
+            height_m=8.0, feasible=feasible, rounds=(), kept=0,
             evaluation=types.SimpleNamespace(max_violation=violation),
             solution=types.SimpleNamespace(jacobians=7, wall_s=1.5, success=True, message="ok",
                                            point=types.SimpleNamespace(defect=0.0)))
@@ -845,6 +851,8 @@ def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_it
     np.testing.assert_allclose(x2, 0.01)  # the relaxed answer
     np.testing.assert_allclose(out.x, 0.02)  # the second's answer
     assert out.iterations == 14 and out.wall_s == 3.0 and out.feasible
+    assert [(st.name, st.solver, st.feasible) for st in out.stages] == [
+        ("relaxed", "ipopt", True), ("tightened", "ipopt", True)]
 
     calls.clear()
     plan.update({2: (False, 0.9)})  # IPOPT's tightened answer infeasible
@@ -854,6 +862,9 @@ def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_it
     np.testing.assert_allclose(calls[2][2], 0.01)  # SLSQP from the relaxed answer too
     np.testing.assert_allclose(out.x, 0.03)
     assert out.feasible and out.iterations == 21
+    assert [(st.name, st.solver, st.feasible) for st in out.stages] == [
+        ("relaxed", "ipopt", True), ("tightened", "ipopt", False),
+        ("tightened by slsqp", "slsqp", True)]
 
     calls.clear()
     plan.clear()
@@ -863,8 +874,9 @@ def test_relaxing_the_hand_narrowing_solves_the_relaxed_job_then_the_job_from_it
 
     calls.clear()
     plan.clear()
-    direct.solve_start(job.replace_settings(direct_relax_hand_Nm=0.0), x0)
+    out = direct.solve_start(job.replace_settings(direct_relax_hand_Nm=0.0), x0)
     assert [(b, s) for b, s, _ in calls] == [(release, "ipopt")]
+    assert [st.name for st in out.stages] == ["solve"]
 
 
 @pytest.mark.parametrize("value, message", [

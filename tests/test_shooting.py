@@ -262,6 +262,11 @@ def test_an_answer_on_the_release_time_bound_is_transcribed_again(monkeypatch):
     assert second.t_bounds[1] > first.t_bounds[1]
     assert budget == 100 - 7  # the second round gets what the first left
     assert r.solution.solver_iterations == 14 and r.solution.jacobians == 16
+    # Each round is recorded: its grid, iterations, and where its T ended.
+    assert [(rd.intervals, rd.iterations, rd.bound) for rd in r.rounds] == [
+        (first.intervals, 7, "upper"), (second.intervals, 7, "")]
+    assert r.rounds[0].release_time_s == pytest.approx(first.t_bounds[1], abs=1e-6)
+    assert r.rounds[r.kept].height_m == r.vault.height_m
 
 
 def test_a_later_round_worse_than_an_earlier_one_is_not_the_answer(monkeypatch):
@@ -277,6 +282,7 @@ def test_a_later_round_worse_than_an_earlier_one_is_not_the_answer(monkeypatch):
     assert r.torques == direct.Poly6Space(problem.node_basis(JOB)).controls(
         problem.node_basis(JOB).from_torques(example_torques()))
     assert r.vault.height_m == pytest.approx(start.height_m, abs=1e-9)
+    assert r.kept == 0 and r.rounds[1].height_m < r.rounds[0].height_m
 
 
 def test_free_controls_on_the_bound_in_every_round_end_in_their_own_space(monkeypatch):

@@ -346,12 +346,15 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
     })
     if getattr(result, "direct", ()):
         # Each direct solve (method = "direct"): its answer re-simulated by single
-        # shooting, and how the solve ended.
+        # shooting, how the solve ended, and its stages (relaxed, tightened) with the
+        # rounds (transcriptions) of each: where its time went.
         record["direct"] = [{
             "height_m": o.height_m, "transcription_height_m": o.transcription_height_m,
             "feasible": o.feasible, "max_violation": o.max_violation, "defect": o.defect,
             "converged": o.success, "message": o.message, "iterations": o.iterations,
-            "wall_s": o.wall_s} for o in result.direct]
+            "wall_s": o.wall_s,
+            "stages": [dataclasses.asdict(stage) for stage in o.stages]}
+            for o in result.direct]
         # The levels those solves converged to and how likely another start finds a
         # new one (mjvault.optimize.levels; expected_optima null while undefined).
         record["levels"] = result.levels.as_dict()

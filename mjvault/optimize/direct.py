@@ -161,6 +161,20 @@ class VaultModel:
 
 
 @dataclasses.dataclass(frozen=True)
+class Round:
+    """One transcription a solve solved (`solve` transcribes again where T ends on a
+    bound of its grid): what it cost and where its answer ended."""
+
+    intervals: int  # of the grid (the last one to T)
+    iterations: int  # the solver's (its Jacobians where it gives no count)
+    wall_s: float
+    height_m: float  # single shooting's, of the round's answer
+    feasible: bool  # by single shooting and the optimiser's constraints
+    release_time_s: float  # T of the answer
+    bound: str  # the bound of T the answer ended on: "upper", "lower" or "" (neither)
+
+
+@dataclasses.dataclass(frozen=True)
 class DirectResult:
     torques: Poly6Torques | free.NodeTorques
     height_m: float  # of the transcription (joined intervals)
@@ -168,6 +182,8 @@ class DirectResult:
     evaluation: problem.Evaluation  # of that vault, the optimiser's authority
     solution: Solution
     nodes: int
+    rounds: tuple[Round, ...] = ()  # every transcription the solve solved, in order
+    kept: int = 0  # the round whose answer this is
 
     @property
     def feasible(self) -> bool:
@@ -246,7 +262,7 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
     began = time.perf_counter()
     used = evaluations = integrations = jacobians = 0
     counted = True  # every round's solver reported its iterations
-    rounds = []  # (DirectResult, its node times) of each transcription solved
+    rounds = []  # (DirectResult, its node times, Round) of each transcription solved
     place_at = None
     while len(rounds) < REGRID_ROUNDS:
         left_s = None if deadline_s is None else deadline_s - (time.perf_counter() - began)
@@ -256,6 +272,7 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
             if rounds and (ms.layout.node_times == rounds[-1][1]
                            or (left_s is not None and left_s <= 0.0)):
                 break  # the same grid again (no room gained), or no time left
+            round_began = time.perf_counter()
             solution = ms.solve(z0, maxiter=maxiter - used, deadline_s=left_s,
                                 callback=callback, solver=solver)
         except ValueError:  # a later grid that cannot be set up or integrated
@@ -270,11 +287,16 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         jacobians += solution.jacobians
         result, t_final = _answer(job, space, ms, solution)
         answer, vault, solution = result.torques, result.vault, result.solution
-        rounds.append((result, ms.layout.node_times))
         lo, hi = ms.layout.t_bounds
-        if t_final >= hi - REGRID_TOL_S:
+        bound = "upper" if t_final >= hi - REGRID_TOL_S else (
+            "lower" if t_final <= lo + REGRID_TOL_S else "")
+        rounds.append((result, ms.layout.node_times, Round(
+            ms.layout.intervals, solution.solver_iterations if solution.solver_iterations
+            is not None else solution.jacobians, time.perf_counter() - round_began,
+            vault.height_m, result.feasible, float(t_final), bound)))
+        if bound == "upper":
             place_at = hi  # one node more
-        elif t_final <= lo + REGRID_TOL_S:
+        elif bound == "lower":
             place_at = ms.layout.node_times[-1]  # one node fewer
         else:
             break
@@ -290,12 +312,14 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         torques, start = answer, vault
     # The best round: feasible by single shooting first, then the highest (a later
     # grid is not a relaxation of an earlier one, and a round may end unconverged).
-    best = max(rounds, key=lambda r: preference(r[0]))[0]
+    kept = max(range(len(rounds)), key=lambda k: preference(rounds[k][0]))
+    best = rounds[kept][0]
     solution = dataclasses.replace(
         best.solution, solver_iterations=used if counted else None,
         wall_s=time.perf_counter() - began, evaluations=evaluations,
         integrations=integrations, jacobians=jacobians)
-    return dataclasses.replace(best, solution=solution)
+    return dataclasses.replace(best, solution=solution, rounds=tuple(r[2] for r in rounds),
+                               kept=kept)
 
 
 
@@ -331,6 +355,28 @@ def preference(r: DirectResult):
 
 
 @dataclasses.dataclass(frozen=True)
+class Stage:
+    """One solve of a start (`solve_start`): "solve" where nothing is relaxed, else
+    "relaxed", "tightened" and, where that one ends infeasible, "tightened by slsqp"."""
+
+    name: str
+    solver: str
+    iterations: int  # over its rounds
+    wall_s: float
+    height_m: float  # single shooting's, of its answer
+    feasible: bool
+    converged: bool  # the solver's own verdict on the answer kept
+    rounds: tuple[Round, ...]
+    kept: int  # the round whose answer the stage's is
+
+    @classmethod
+    def of(cls, name: str, solver: str, r: DirectResult) -> Stage:
+        iterations = sum(rd.iterations for rd in r.rounds)
+        return cls(name, solver, iterations, r.solution.wall_s, r.vault.height_m, r.feasible,
+                   r.solution.success, r.rounds, r.kept)
+
+
+@dataclasses.dataclass(frozen=True)
 class Outcome:
     """A direct solve from one start, as the search keeps it (no trajectories)."""
 
@@ -344,6 +390,7 @@ class Outcome:
     message: str
     iterations: int  # Jacobians built
     wall_s: float
+    stages: tuple[Stage, ...] = ()  # each solve of the start, in order: where the time went
 
 
 def relaxed(job: Job) -> Job:
@@ -371,27 +418,29 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
             on_iteration(1)
 
     spent = [0, 0.0]  # Jacobians, wall s
+    stages: list[Stage] = []
 
-    def run(j, torques, solver=s.direct_solver):
+    def run(name, j, torques, solver=s.direct_solver):
         r = solve(j, torques, interval_steps=s.direct_interval_steps,
                   maxiter=s.direct_iterations, deadline_s=s.direct_seconds or None,
                   callback=callback, solver=solver)
         spent[0] += r.solution.jacobians
         spent[1] += r.solution.wall_s
+        stages.append(Stage.of(name, solver, r))
         return r
 
     torques = basis.to_torques(x0)
     try:
         if s.direct_relax_hand_Nm:
-            first = run(relaxed(job), torques)
+            first = run("relaxed", relaxed(job), torques)
             if first.vault.pole_released and first.feasible:
                 torques = first.torques
-        r = run(job, torques)
+        r = run("tightened" if s.direct_relax_hand_Nm else "solve", job, torques)
         if s.direct_relax_hand_Nm and not r.feasible and s.direct_solver != "slsqp":
-            r = max(r, run(job, torques, solver="slsqp"), key=preference)
+            r = max(r, run("tightened by slsqp", job, torques, solver="slsqp"), key=preference)
     except ValueError as exc:  # the start does not vault, or cannot be integrated
         return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False, str(exc),
-                       spent[0], spent[1])
+                       spent[0], spent[1], tuple(stages))
     return Outcome(basis.from_torques(r.torques), r.vault.height_m, r.height_m, r.feasible,
                    r.evaluation.max_violation, r.solution.point.defect, r.solution.success,
-                   r.solution.message, spent[0], spent[1])
+                   r.solution.message, spent[0], spent[1], tuple(stages))
