@@ -39,10 +39,16 @@ def direct_wall(history: list[dict]) -> float:
     return total
 
 
+def tally() -> defaultdict:
+    """Per stage name: solves, iterations, seconds, iterations in rounds after the first
+    and in those whose answer was not kept."""
+    return defaultdict(lambda: {"starts": 0, "iterations": 0, "wall_s": 0.0, "not_kept": 0,
+                                "later_rounds": 0})
+
+
 def costs(record: dict) -> dict:
-    """Per stage name: starts, iterations, seconds; and the iterations of rounds not kept."""
-    out = defaultdict(lambda: {"starts": 0, "iterations": 0, "wall_s": 0.0, "not_kept": 0,
-                               "later_rounds": 0})
+    """A run's `tally` over its direct solves' stages."""
+    out = tally()
     for solve in record.get("direct") or []:
         for stage in solve.get("stages", []):
             c = out[stage["name"]]
@@ -65,8 +71,7 @@ def main():
     print("| run | wall s | other s | direct s | "
           + " | ".join(f"{n}: its, s" for n in names) + " | later rounds: its (not kept) |")
     print("|---" * (5 + len(names)) + "|")
-    total = defaultdict(lambda: {"starts": 0, "iterations": 0, "wall_s": 0.0, "not_kept": 0,
-                                 "later_rounds": 0})
+    total = tally()
     walls = []
     for run in args.runs:
         run = Path(run)

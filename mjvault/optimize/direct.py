@@ -279,9 +279,11 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
             if not rounds:
                 raise
             break
-        counted = counted and solution.solver_iterations is not None
-        used += solution.solver_iterations if solution.solver_iterations is not None \
-            else solution.jacobians
+        iterations = solution.solver_iterations
+        counted = counted and iterations is not None
+        if iterations is None:
+            iterations = solution.jacobians
+        used += iterations
         evaluations += solution.evaluations
         integrations += solution.integrations
         jacobians += solution.jacobians
@@ -291,8 +293,7 @@ def solve(job: Job, torques, *, space=None, interval_steps: int = INTERVAL_STEPS
         bound = "upper" if t_final >= hi - REGRID_TOL_S else (
             "lower" if t_final <= lo + REGRID_TOL_S else "")
         rounds.append((result, ms.layout.node_times, Round(
-            ms.layout.intervals, solution.solver_iterations if solution.solver_iterations
-            is not None else solution.jacobians, time.perf_counter() - round_began,
+            ms.layout.intervals, iterations, time.perf_counter() - round_began,
             vault.height_m, result.feasible, float(t_final), bound)))
         if bound == "upper":
             place_at = hi  # one node more
