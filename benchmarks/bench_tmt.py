@@ -22,7 +22,7 @@ import time
 
 from mjvault.core.controls import Poly6Torques
 from mjvault.core.scenario import BENCHMARK
-from mjvault.core.sim.simulator import simulate
+from mjvault.core.sim.simulator import Simulator
 from mjvault.reference import tmt
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -44,15 +44,16 @@ def main():
     args = parser.parse_args()
     torques = Poly6Torques.from_json_dict(json.loads(pathlib.Path(args.torques).read_text()))
 
-    simulate(BENCHMARK, torques)  # builds the pole table and the model once
+    Simulator(BENCHMARK).run(torques)  # builds the pole table once
     fine = 0.005 / 8
-    reference = simulate(BENCHMARK.replace(timestep_s=fine), torques)
+    reference = Simulator(BENCHMARK.replace(timestep_s=fine)).run(torques)
     runs = []
     for dt in (0.005, 0.01):
         sc = BENCHMARK.replace(timestep_s=dt)
-        simulate(sc, torques)
+        sim = Simulator(sc)  # its model built once, outside the timing
+        sim.run(torques)
         runs += [
-            (f"MuJoCo model, RK4 {dt * 1e3:g} ms", dt, lambda sc=sc: simulate(sc, torques)),
+            (f"MuJoCo model, RK4 {dt * 1e3:g} ms", dt, lambda sim=sim: sim.run(torques)),
             (f"TMT, RK4 {dt * 1e3:g} ms, elastica", dt, lambda sc=sc: tmt.simulate(sc, torques)),
         ]
     thesis = BENCHMARK.replace(timestep_s=0.02)

@@ -6,12 +6,18 @@ docs/ARCHITECTURE.md draws the same picture.
 """
 
 import ast
+import importlib
+import importlib.util
 import pathlib
 
 import mjvault
 
 PACKAGE = pathlib.Path(mjvault.__file__).resolve().parent
 ROOT = PACKAGE.parent
+# The checkout these tests run from: its scripts (benchmarks, the notes' experiments)
+# are not installed with the package.
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SCRIPT_FOLDERS = ("benchmarks", "docs/notes/data", "examples")
 
 # What each layer may import from mjvault (besides itself). `core.pole` and
 # `core.vaulter` are layers of their own inside the core: the pole knows no vaulter,
@@ -60,7 +66,8 @@ def allowed(importer: str, imported: str) -> bool:
 
 
 def module_name(path: pathlib.Path) -> str:
-    rel = path.relative_to(ROOT).with_suffix("")
+    base = ROOT if path.is_relative_to(ROOT) else REPO  # the package may be installed
+    rel = path.relative_to(base).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__" and len(parts) > 1:
         parts = parts[:-1]
@@ -182,10 +189,47 @@ def private_uses(source: str, importer: str) -> list[str]:
 
 def test_no_private_name_crosses_a_package():
     problems = []
-    for folder in ("mjvault", "benchmarks", "tests"):
-        for path in sorted((ROOT / folder).rglob("*.py")):
+    for folder in (PACKAGE, REPO / "benchmarks", REPO / "tests"):
+        for path in sorted(folder.rglob("*.py")):
             problems += private_uses(path.read_text(encoding="utf-8"), module_name(path))
     assert not problems, "\n".join(problems)
+
+
+def missing_imports(source: str) -> list[str]:
+    """The names a script imports from mjvault that mjvault does not have."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[0] == "mjvault":
+            if importlib.util.find_spec(node.module) is None:
+                found.append(node.module)
+                continue
+            module = importlib.import_module(node.module)
+            for alias in node.names:
+                if not (hasattr(module, alias.name) or hasattr(module, "__path__")
+                        and importlib.util.find_spec(f"{node.module}.{alias.name}")):
+                    found.append(f"{node.module}.{alias.name}")
+        elif isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.split(".")[0] == "mjvault"
+                      and importlib.util.find_spec(a.name) is None]
+    return found
+
+
+def test_every_name_a_script_imports_from_mjvault_exists():
+    # The scripts run outside the test suite, so a rename in the package would leave
+    # them broken unseen.
+    paths = [p for folder in SCRIPT_FOLDERS for p in sorted((REPO / folder).rglob("*.py"))]
+    assert len(paths) >= 10, "the scripts were not found next to the tests"
+    problems = [f"{p.relative_to(REPO)}: {name}" for p in paths
+                for name in missing_imports(p.read_text(encoding="utf-8"))]
+    assert not problems, "\n".join(problems)
+
+
+def test_the_import_check_sees_a_missing_name():
+    assert missing_imports("from mjvault.core.sim.simulator import simulate\n")
+    assert missing_imports("import mjvault.core.nowhere\n")
+    assert missing_imports("from mjvault.core.nowhere import x\n")
+    assert not missing_imports("from mjvault.core.sim.simulator import Simulator\n"
+                               "from mjvault.core import scenario\nimport mjvault.cli\n")
 
 
 def test_the_private_check_sees_each_form():
