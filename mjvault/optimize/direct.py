@@ -410,8 +410,14 @@ def solve_start(job: Job, x0, *, on_iteration=None) -> Outcome:
     sometimes declares the problem infeasible and ends far from any vault; SLSQP has
     no such verdict), and the better of the two answers (`preference`) is kept.
     The Outcome is of the answer kept, with every solve's iterations and wall.
+    With `direct_derivatives = "exact"` the start is solved by `exact.solve_start`.
     """
     s = job.settings
+    if s.direct_derivatives == "exact":
+        from mjvault.optimize import exact
+
+        return exact.solve_start(job, x0, on_iteration=on_iteration,
+                                 threads=max(1, s.workers // s.direct_starts))
     basis = problem.node_basis(job)
 
     def callback(_point):

@@ -34,6 +34,8 @@ _OPTIONAL_BOUNDS = ("shoulder_power_W", "hip_power_W", "hand_power_W", "takeoff_
 METHODS = ("single_shooting", "direct")
 DIRECT_SOLVERS = ("slsqp", "ipopt")
 DIRECT_FROM = ("polish", "search")
+DIRECT_DERIVATIVES = ("differences", "exact")
+DIRECT_TIGHTEN = ("grid", "two-phase")
 # Off by default in a muscle job (scenario.actuators = "muscle"), unless its file sets them.
 MUSCLE_FREE_BOUNDS = ("shoulder_torque_Nm", "hip_torque_Nm", "shoulder_power_W", "hip_power_W")
 
@@ -85,6 +87,17 @@ class Settings:
     # solves) run again from further seeds derived from `seed` (`search_seed`), the
     # result the best of them. docs/notes/direct-method.md ("Independent searches").
     searches: int = 1
+    # The direct method's transcription: "differences", multiple shooting on the
+    # simulator with difference Jacobians (mjvault.optimize.direct); "exact", one RK4
+    # step an interval in CasADi with exact first and second derivatives and IPOPT
+    # (mjvault.optimize.exact; needs casadi). With "exact", direct_iterations bounds a
+    # start's IPOPT iterations over all its stages, and direct_solver and
+    # direct_interval_steps do not apply.
+    direct_derivatives: str = "differences"
+    # How the exact transcription tightens the relaxed answer: "grid", in rounds on the
+    # simulator's grid; "two-phase", first in the two-phase transcription (cheaper,
+    # and measured lower: docs/notes/direct-method.md).
+    direct_tighten: str = "grid"
 
     @property
     def direct_from_search(self) -> bool:
@@ -111,8 +124,18 @@ class Settings:
             raise ConfigError("optimizer.direct_from",
                               f"must be one of {', '.join(DIRECT_FROM)}, "
                               f"got {self.direct_from!r}")
+        for name, allowed in (("direct_derivatives", DIRECT_DERIVATIVES),
+                              ("direct_tighten", DIRECT_TIGHTEN)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"optimizer.{name}", f"must be one of {', '.join(allowed)}, "
+                                  f"got {getattr(self, name)!r}")
+        if self.direct_derivatives == "exact" and importlib.util.find_spec("casadi") is None:
+            raise ConfigError("optimizer.direct_derivatives",
+                              '"exact" needs casadi, which is not installed '
+                              '(pip install "mjvault[ipopt]", or casadi itself)')
         for f in dataclasses.fields(self):
-            if f.name in ("method", "direct_solver", "direct_from"):
+            if f.name in ("method", "direct_solver", "direct_from", "direct_derivatives",
+                          "direct_tighten"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -181,6 +204,9 @@ class Job:
             d["optimizer"].pop("direct_relax_hand_Nm")  # (added after direct_from)
         if self.settings.searches == 1:
             d["optimizer"].pop("searches")  # (added after direct_relax_hand_Nm)
+        if self.settings.direct_derivatives == "differences":
+            d["optimizer"].pop("direct_derivatives")  # (added after searches)
+            d["optimizer"].pop("direct_tighten")
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:
@@ -227,6 +253,13 @@ def load_job(path) -> Job:
                           f"({bounds.hand_torque_release_Nm:g}) and not above "
                           f"bounds.hand_torque_Nm ({bounds.hand_torque_Nm:g}), got {relax:g}",
                           path=path)
+    if settings.method == "direct" and settings.direct_derivatives == "exact":
+        from mjvault.optimize import exact
+
+        why = exact.supported(Job(scenario, settings, bounds))
+        if why is not None:
+            raise ConfigError("optimizer.direct_derivatives",
+                              f'"exact" {why}; use "differences" for this job', path=path)
     return Job(scenario, settings, bounds)
 
 

@@ -44,6 +44,7 @@ import numpy as np
 from scipy import optimize, special
 
 from mjvault.core.pole import elastica
+from mjvault.core.rk4 import rk4_step
 from mjvault.core.scenario import Scenario
 from mjvault.core.sim import crossing
 from mjvault.core.vaulter import kinematics
@@ -327,15 +328,6 @@ class _Dynamics:
             fx, fz = pole_force(hand, force, beta)
         qacc = accelerations(self.seg, q, v, (fx, fz), (t1, t2, t3))
         return np.concatenate((v, qacc))
-
-
-def rk4_step(fun, t: float, y: np.ndarray, h: float) -> np.ndarray:
-    """One classic Runge–Kutta step of length h for y' = fun(t, y)."""
-    k1 = fun(t, y)
-    k2 = fun(t + 0.5 * h, y + 0.5 * h * k1)
-    k3 = fun(t + 0.5 * h, y + 0.5 * h * k2)
-    k4 = fun(t + h, y + h * k3)
-    return y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
 def simulate(scenario: Scenario, controls, *, timestep_s: float | None = None,

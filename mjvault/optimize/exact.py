@@ -1,0 +1,574 @@
+"""The direct method with exact derivatives (`direct_derivatives = "exact"`).
+
+The vault written out in CasADi: the TMT equations of `mjvault.reference.tmt` (thesis
+eq. B.16) with the pole's force from cubic B-splines through the nodes of the pole
+table (`mjvault.core.pole.poletable`), transcribed one RK4 step an interval, so that
+CasADi differentiates every function of the problem exactly, twice, and IPOPT solves
+it with its exact Hessian of the Lagrangian. A start (node-basis point) is solved in
+stages:
+
+1. a two-phase transcription (take-off to maximum bend, maximum bend to release, both
+   times variables, the chord's rate zero at the first and no sample shorter, the chord
+   at the release value at the second: every function of it is smooth), with the hand
+   bound narrowing to `direct_relax_hand_Nm` at release (where set);
+2. with `direct_tighten = "two-phase"`, the same with the job's own narrowing;
+3. rounds on the simulator's own grid (its steps, the last one of variable length to the
+   release; the max-bend time the parabola vertex of `constraints.max_bend_time`, the
+   row of the smallest chord sample fixed in a round) until the release step and that
+   row stop moving; from every dip of the chord within `BRANCH_M` of the smallest (the
+   narrowing may start at either, a choice no gradient sees), the best answer kept.
+
+Every answer is simulated again by the simulator and scored by the optimiser's own
+constraints (`problem.score`): on the grid the transcription is the simulator's own
+integration, so the two agree to ~1e-9 m. docs/notes/direct-method.md ("A transcription
+with exact derivatives") measures the method; docs/MODEL.md states what it supports:
+a torque-actuated vaulter with the thesis' hinge grip, without a hand power or take-off
+energy bound (`supported`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import numpy as np
+
+from mjvault.core.pole import poletable
+from mjvault.core.rk4 import rk4_step
+from mjvault.core.vaulter.anthropometry import segments
+from mjvault.core.vaulter.initial import initial_state
+from mjvault.core.vaulter.kinematics import GRAVITY_MPS2
+from mjvault.optimize import constraints, problem
+from mjvault.optimize.basis import chebyshev_nodes
+
+# The B-splines' grid over (q, ν) = (sqrt(1 − c/L), μ/q): 200 × 201 nodes, ν to ±9.8.
+SPLINE_NODES = (200, 201)
+SPLINE_NU_MAX = 9.8
+STAGE_ITERATIONS = 500  # IPOPT iterations of one stage, at most
+TOLERANCE = 1e-8  # IPOPT's tol and constr_viol_tol
+GRID_ROUNDS = 8  # grid rounds of one branch, at most
+# Dips of the chord this close to the smallest start a branch of grid rounds each.
+BRANCH_M = 1e-3
+CONTROL_BOX = 2.0  # node torques over their bounds stay in ±this (the bounds are rows)
+PHASE_MIN_STEPS = 5  # steps of a phase of the two-phase transcription, at least
+RELEASE_MARGIN_M = 1e-6  # the chord stays this far below the release value before it
+TIGHTEN = ("grid", "two-phase")
+
+
+def supported(job) -> str | None:
+    """Why the exact transcription cannot solve this job, or None where it can."""
+    sc, b = job.scenario, job.bounds
+    if sc.actuators != "torque":
+        return "needs a torque-actuated vaulter (scenario.actuators = \"torque\")"
+    if sc.grip != "hinge":
+        return "needs the thesis' hinge grip (scenario.grip = \"hinge\")"
+    if sc.integrator != "RK4":
+        return "needs the RK4 integrator (scenario.integrator = \"RK4\")"
+    if b.hand_power_W is not None:
+        return "has no hand power bound (bounds.hand_power_W = false)"
+    if b.takeoff_energy_excess_J is not None:
+        return "has no take-off energy bound (bounds.takeoff_energy_excess_J = false)"
+    return None
+
+
+# --- the model --------------------------------------------------------------------------
+
+
+@functools.cache
+def _splines():
+    """B-splines over (q, ν) of p cos β (the force along the chord over B/L²) and the
+    end tangents, through the pole table's values on a grid; nodes outside its valid
+    cells are continued linearly from the last two valid ones (the constraints keep the
+    iterates inside, where the table is valid). The table is of the normalised pole, so
+    one set serves every scenario."""
+    import casadi as ca
+
+    tab = poletable.table()
+    nq, nnu = SPLINE_NODES
+    qg = np.linspace(math.sqrt(1 - poletable.C_OVER_L_MAX), math.sqrt(1 - 0.31), nq)
+    nug = np.linspace(-SPLINE_NU_MAX, SPLINE_NU_MAX, nnu)
+    q, nu = np.meshgrid(qg, nug, indexing="ij")
+    out = tab.evaluate(1 - q**2, nu * q)
+    fns = {}
+    for name in ("p_chord", "base_tangent", "tip_tangent"):
+        val = (np.cos(out["beta"]) * out["p"] if name == "p_chord" else out[name]).copy()
+        for row in val:
+            good = np.flatnonzero(np.isfinite(row))
+            lo, hi = good[0], good[-1]
+            for j in range(lo):
+                row[j] = row[lo] + (row[lo + 1] - row[lo]) * (j - lo)
+            for j in range(hi + 1, nnu):
+                row[j] = row[hi] + (row[hi] - row[hi - 1]) * (j - hi)
+        fns[name] = ca.interpolant(name, "bspline", [qg, nug], val.ravel(order="F"))
+    return fns
+
+
+EXTRAS = ("chord", "chord_rate", "p_chord", "base_t", "tip_t", "hand_z", "shoulder_z",
+          "hip_z", "feet_z", "comx", "comz", "vcx", "vcz")
+IEX = {k: i for i, k in enumerate(EXTRAS)}
+
+
+class Model:
+    """One job's vault in CasADi: f(y, τ) → ẏ, the extras at (y, τ), the poly6 torques
+    of a node-basis point and one RK4 step; y = (qpos, qvel) as the simulator's."""
+
+    def __init__(self, scenario, basis, bounds):
+        import casadi as ca
+
+        self.scenario, self.basis, self.bounds = scenario, basis, bounds
+        self.dt = scenario.timestep_s
+        self.release = scenario.release_chord_fraction * scenario.pole_length_m
+        seg = segments(scenario.body_mass_kg, scenario.body_height_m)
+        init = initial_state(scenario, seg)
+        self.y0 = np.array(list(init.qpos) + list(init.qvel), dtype=float)
+        self.vinv = np.linalg.inv(np.vander(chebyshev_nodes(basis.duration_s), 7))
+        self.F, self.EX = _functions(scenario, seg)
+        y, xn, t0, h = ca.SX.sym("y", 10), ca.SX.sym("x", 21), ca.SX.sym("t0"), ca.SX.sym("h")
+        self.step = ca.Function("step", [y, xn, t0, h], [rk4_step(
+            lambda t, yy: self.F(yy, self.torque(xn, t)), t0, y, h)])
+
+    def torque(self, xnodes, t):
+        """(T1, T2, T3) at time t of the poly6 through the node-basis point xnodes."""
+        import casadi as ca
+
+        powers = ca.vertcat(*[t**k for k in range(6, -1, -1)])
+        return ca.vertcat(*[ca.dot(powers, ca.mtimes(ca.DM(self.vinv), xnodes[7 * i:7 * i + 7]
+                                                      * self.basis.scales_Nm[i]))
+                            for i in range(3)])
+
+    @property
+    def controls_rows(self) -> int:
+        """Rows of `path` on the torques and powers (the first ones)."""
+        b = self.bounds
+        return 3 + (b.shoulder_power_W is not None) + (b.hip_power_W is not None)
+
+    def path(self, y, tau, hand_bound):
+        """The job's path constraints at one row as (expression, lo, hi), the torque and
+        power rows first (their count: `controls_rows`), and the extras there."""
+        b = self.bounds
+        ex = self.EX(y, tau)
+        rows = [(tau[0] / hand_bound, -1, 1), (tau[1] / b.shoulder_torque_Nm, -1, 1),
+                (tau[2] / b.hip_torque_Nm, -1, 1)]
+        if b.shoulder_power_W is not None:
+            rows.append((tau[1] * y[8] / b.shoulder_power_W, -1, 1))
+        if b.hip_power_W is not None:
+            rows.append((tau[2] * y[9] / b.hip_power_W, -1, 1))
+        sc = constraints._scale
+        rows += [((y[3] - b.shoulder_max_rad) / sc(b.shoulder_max_rad), -np.inf, 0),
+                 ((b.shoulder_min_rad - y[3]) / sc(b.shoulder_min_rad), -np.inf, 0),
+                 ((y[4] - b.hip_max_rad) / sc(b.hip_max_rad), -np.inf, 0),
+                 ((b.hip_min_rad - y[4]) / sc(b.hip_min_rad), -np.inf, 0)]
+        rows += [(ex[IEX[k]], 0, np.inf) for k in ("hand_z", "shoulder_z", "hip_z", "feet_z",
+                                                   "base_t", "tip_t", "p_chord")]
+        return ex, rows
+
+    def terminal(self, ex):
+        """The objective (the ballistic peak of the COM from the release row) and the
+        release conditions: the chord at its release value, rising, the apex over the
+        bar window."""
+        b = self.bounds
+        vz = ex[IEX["vcz"]]
+        apex = ex[IEX["comx"]] + ex[IEX["vcx"]] * vz / GRAVITY_MPS2
+        rows = [(ex[IEX["chord"]] - self.release, 0, 0), (vz, 0, np.inf),
+                (apex, b.bar_x_min_m, b.bar_x_max_m)]
+        return ex[IEX["comz"]] + vz * vz / (2 * GRAVITY_MPS2), rows
+
+    def extras(self, y):
+        import casadi as ca
+
+        return self.EX(y, ca.DM.zeros(3))
+
+
+def _functions(sc, seg):
+    """f(y, τ) → ẏ (TMT, eq. B.16) and the extras at (y, τ), as SX Functions."""
+    import casadi as ca
+
+    spl = _splines()
+    L, B, G = sc.pole_length_m, sc.pole_stiffness_Nm2, GRAVITY_MPS2
+    y = ca.SX.sym("y", 10)
+    tau = ca.SX.sym("tau", 3)
+    x, z, phi, th, ps = (y[i] for i in range(5))
+    v = y[5:]
+    a1, a2 = phi, phi - th
+    a3 = a2 - ps
+    s1, c1, s2, c2, s3, c3 = (ca.sin(a1), ca.cos(a1), ca.sin(a2), ca.cos(a2), ca.sin(a3),
+                              ca.cos(a3))
+    l1, l2, l3, lt, l5 = seg.l1_m, seg.l2_m, seg.l3_m, seg.trunk_length_m, seg.l5_m
+    rows = [
+        [1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0],
+        [1, 0, -l2 * c1 - l3 * c2, l3 * c2, 0], [0, 1, l2 * s1 + l3 * s2, -l3 * s2, 0],
+        [0, 0, 1, -1, 0],
+        [1, 0, -l2 * c1 - lt * c2 - l5 * c3, lt * c2 + l5 * c3, l5 * c3],
+        [0, 1, l2 * s1 + lt * s2 + l5 * s3, -lt * s2 - l5 * s3, -l5 * s3],
+        [0, 0, 1, -1, -1]]
+    T = ca.SX.zeros(9, 5)
+    for i in range(9):
+        for j in range(5):
+            T[i, j] = rows[i][j]
+    w1 = v[2]
+    w2 = w1 - v[3]
+    w3 = w2 - v[4]
+    arm, trunk, legs = l2 * w1 * w1, w2 * w2, l5 * w3 * w3
+    h = ca.vertcat(0, 0, 0, arm * s1 + l3 * trunk * s2, arm * c1 + l3 * trunk * c2, 0,
+                   arm * s1 + lt * trunk * s2 + legs * s3,
+                   arm * c1 + lt * trunk * c2 + legs * c3, 0)
+    m1, m2, m3 = seg.masses_kg
+    i1, i2, i3 = seg.inertias_kgm2
+    M = ca.DM([m1, m1, i1, m2, m2, i2, m3, m3, i3])
+    hx, hz = x + l1 * s1, z + l1 * c1
+    chord = ca.sqrt(hx * hx + hz * hz)
+    ux, uz = hx / chord, hz / chord
+    c = chord / L
+    mu = tau[0] * L / B
+    qn = ca.vertcat(ca.sqrt(1 - c), mu / ca.sqrt(1 - c))
+    p_chord = spl["p_chord"](qn)
+    p_normal = mu / c  # exact: the force has no moment about the base
+    fx = B / L**2 * (p_chord * ux - p_normal * uz)
+    fz = B / L**2 * (p_chord * uz + p_normal * ux)
+    t1, t2, t3 = tau[0], tau[1], tau[2]
+    f = ca.vertcat(fx, fz - m1 * G, l1 * c1 * fx - l1 * s1 * fz + t1 + t2, 0, -m2 * G,
+                   t3 - t2, 0, -m3 * G, -t3)
+    qacc = ca.solve(T.T @ ca.diag(M) @ T, T.T @ (f - M * h))
+    shoulder_z = z - l2 * c1
+    hip_z = shoulder_z - lt * c2
+    mt = seg.total_mass_kg
+    rate = T @ v
+    extras = ca.vertcat(
+        chord, (hx * (v[0] + l1 * c1 * w1) + hz * (v[1] - l1 * s1 * w1)) / chord, p_chord,
+        spl["base_tangent"](qn), spl["tip_tangent"](qn), hz, shoulder_z, hip_z,
+        hip_z - seg.leg_length_m * c3,
+        (m1 * x + m2 * (x - l2 * s1 - l3 * s2) + m3 * (x - l2 * s1 - lt * s2 - l5 * s3)) / mt,
+        (m1 * z + m2 * (z - l2 * c1 - l3 * c2) + m3 * (z - l2 * c1 - lt * c2 - l5 * c3)) / mt,
+        (m1 * rate[0] + m2 * rate[3] + m3 * rate[6]) / mt,
+        (m1 * rate[1] + m2 * rate[4] + m3 * rate[7]) / mt)
+    return (ca.Function("f", [y, tau], [ca.vertcat(v, qacc)]),
+            ca.Function("ex", [y, tau], [extras]))
+
+
+@functools.lru_cache(maxsize=4)
+def model(scenario, basis, bounds) -> Model:
+    return Model(scenario, basis, bounds)
+
+
+def _stack(rows):
+    import casadi as ca
+
+    return (ca.vertcat(*[r[0] for r in rows]), np.array([r[1] for r in rows], dtype=float),
+            np.array([r[2] for r in rows], dtype=float))
+
+
+# --- transcriptions ---------------------------------------------------------------------
+
+
+class TwoPhase:
+    """Phase 1 of n1 equal steps to the max bend tb, phase 2 of n2 to the release T; the
+    hand bound narrows from tb to `hand_release_Nm` at T."""
+
+    BEND, BELOW_RELEASE = -2, -1  # rows of a stage, from its end
+
+    def __init__(self, m: Model, n1: int, n2: int, hand_release_Nm: float, threads: int = 1):
+        import casadi as ca
+
+        hand = m.bounds.hand_torque_Nm
+        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", 21)
+        t0, h, tbs, Ts, cbs, is2 = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb", "is2"))
+        t = t0 + h
+        hb = hand + is2 * (t - tbs) / (Ts - tbs) * (hand_release_Nm - hand)
+        ex, path = m.path(y, m.torque(xs, t), hb)
+        rows = [(e, 0, 0) for e in ca.vertsplit(y - m.step(yp, xs, t0, h))] + path
+        rows += [(ex[IEX["chord"]] - cbs, 0, np.inf),
+                 (ex[IEX["chord"]] - m.release, -np.inf, 0)]
+        g, lo, hi = _stack(rows)
+        stage = ca.Function("stage2", [yp, y, xs, t0, h, tbs, Ts, cbs, is2], [g])
+
+        N = n1 + n2
+        xn, tb, T, Ys = ca.MX.sym("x", 21), ca.MX.sym("tb"), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
+        self.w = ca.vertcat(xn, tb, T, ca.vec(Ys))
+        h1, h2 = tb / n1, (T - tb) / n2
+        t0s = ca.horzcat(ca.DM(np.arange(n1)).T * h1, tb + ca.DM(np.arange(n2)).T * h2)
+        hs = ca.horzcat(ca.repmat(h1, 1, n1), ca.repmat(h2, 1, n2))
+        yprev = ca.horzcat(ca.DM(m.y0), Ys[:, :-1])
+        ex_b = m.extras(Ys[:, n1 - 1])
+        out = _map(stage, N, threads)(yprev, Ys, ca.repmat(xn, 1, N), t0s, hs, tb, T,
+                                      ex_b[IEX["chord"]],
+                                      ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T)
+        k = out.shape[0]
+        LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
+        LO[k + self.BEND, n1 - 1] = -np.inf  # the bend row against itself
+        HI[k + self.BELOW_RELEASE, N - 1] = np.inf  # the release row: a terminal equality
+        _, path0 = m.path(ca.DM(m.y0), m.torque(xn, 0.0), hand)
+        height, term = m.terminal(m.extras(Ys[:, N - 1]))
+        g, lbg, ubg = _stack(path0[:m.controls_rows] + [(ex_b[IEX["chord_rate"]], 0, 0)] + term
+                             + [(T - tb, 0.1, np.inf)])
+        self.g = ca.vertcat(ca.vec(out), g)
+        self.lbg = np.r_[LO.ravel(order="F"), lbg]
+        self.ubg = np.r_[HI.ravel(order="F"), ubg]
+        self.f = -height
+        self.lbw = np.r_[np.full(21, -CONTROL_BOX), 0.2, 0.5, np.full(10 * N, -np.inf)]
+        self.ubw = np.r_[np.full(21, CONTROL_BOX), 1.0, 1.5, np.full(10 * N, np.inf)]
+        self.m, self.n1, self.n2 = m, n1, n2
+
+    def guess(self, xnodes, tb, T):
+        ys, y = [], self.m.y0
+        for k in range(self.n1 + self.n2):
+            t0, h = (k * tb / self.n1, tb / self.n1) if k < self.n1 else \
+                (tb + (k - self.n1) * (T - tb) / self.n2, (T - tb) / self.n2)
+            y = np.array(self.m.step(y, xnodes, t0, h)).ravel()
+            ys.append(y)
+        return np.concatenate([xnodes, [tb, T], np.ravel(ys)])
+
+    @staticmethod
+    def times(w):
+        return float(w[21]), float(w[22])
+
+
+class Grid:
+    """n full steps of the simulator's and the release step; ib: the row of the smallest
+    chord sample, about which the max-bend time is the parabola vertex."""
+
+    NARROWED, BEND, BELOW_RELEASE = -3, -2, -1  # rows of a stage, from its end
+
+    def __init__(self, m: Model, n: int, ib: int, threads: int = 1):
+        import casadi as ca
+
+        b, dt = m.bounds, m.dt
+        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", 21)
+        t0, h, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb"))
+        t = t0 + h
+        tau = m.torque(xs, t)
+        ex, path = m.path(y, tau, b.hand_torque_Nm)
+        narrowed = b.hand_torque_Nm + (t - tbs) / (Ts - tbs) * (
+            b.hand_torque_release_Nm - b.hand_torque_Nm)
+        rows = [(e, 0, 0) for e in ca.vertsplit(y - m.step(yp, xs, t0, h))] + path
+        rows += [(tau[0] / narrowed, -1, 1), (ex[IEX["chord"]] - cbs, 0, np.inf),
+                 (ex[IEX["chord"]] - m.release, -np.inf, -RELEASE_MARGIN_M)]
+        g, lo, hi = _stack(rows)
+        stage = ca.Function("stage", [yp, y, xs, t0, h, tbs, Ts, cbs], [g])
+
+        N = n + 1
+        xn, T, Ys = ca.MX.sym("x", 21), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
+        self.w = ca.vertcat(xn, T, ca.vec(Ys))
+        hs = ca.horzcat(ca.DM(np.full(n, dt)).T, T - n * dt)
+        yprev = ca.horzcat(ca.DM(m.y0), Ys[:, :-1])
+
+        def chord(col):
+            return m.extras(Ys[:, col])[IEX["chord"]]
+
+        c0, c1, c2 = chord(ib - 2), chord(ib - 1), chord(ib)  # rows ib − 1, ib, ib + 1
+        a = ((c2 - c1) / dt + (c0 - c1) / dt) / (2 * dt)
+        bb = -(c0 - c1) / dt + a * dt
+        tb = ib * dt - bb / (2 * a)
+        out = _map(stage, N, threads)(yprev, Ys, ca.repmat(xn, 1, N),
+                                      ca.DM(np.arange(N) * dt).T, hs, tb, T, c1)
+        k = out.shape[0]
+        LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
+        LO[k + self.NARROWED, :ib - 1], HI[k + self.NARROWED, :ib - 1] = -np.inf, np.inf
+        LO[k + self.BEND, ib - 1] = -np.inf
+        HI[k + self.BELOW_RELEASE, N - 1] = np.inf
+        _, path0 = m.path(ca.DM(m.y0), m.torque(xn, 0.0), b.hand_torque_Nm)
+        height, term = m.terminal(m.extras(Ys[:, N - 1]))
+        g, lbg, ubg = _stack(path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)])
+        self.g = ca.vertcat(ca.vec(out), g)
+        self.lbg = np.r_[LO.ravel(order="F"), lbg]
+        self.ubg = np.r_[HI.ravel(order="F"), ubg]
+        self.f = -height
+        self.lbw = np.r_[np.full(21, -CONTROL_BOX), n * dt + 1e-5, np.full(10 * N, -np.inf)]
+        self.ubw = np.r_[np.full(21, CONTROL_BOX), (n + 1) * dt, np.full(10 * N, np.inf)]
+        self.m, self.n, self.ib, self.k = m, n, ib, k
+
+    def guess(self, xnodes, T):
+        dt = self.m.dt
+        T = min(max(T, self.lbw[21]), self.ubw[21])
+        ys, y = [], self.m.y0
+        for k in range(self.n + 1):
+            y = np.array(self.m.step(y, xnodes, k * dt, dt if k < self.n else T - self.n * dt)
+                         ).ravel()
+            ys.append(y)
+        return np.concatenate([xnodes, [T], np.ravel(ys)])
+
+    def moves(self, w, g):
+        """(release step, whether the bend row's neighbours touch it) of an answer."""
+        T = float(w[21])
+        n = self.n + int(T > self.ubw[21] - 1e-6) - int(T < self.lbw[21] + 1e-6)
+        bend = g[:self.k * (self.n + 1)].reshape(self.n + 1, self.k)[:, self.k + self.BEND]
+        touching = bool(min(bend[self.ib - 2], bend[self.ib]) < 1e-7)
+        return n, touching
+
+
+def _map(stage, n, threads):
+    return stage.map(n, "thread", threads) if threads > 1 else stage.map(n, "serial")
+
+
+# --- solving ----------------------------------------------------------------------------
+
+
+def _ticker(nx, ng, on_iteration, deadline):
+    """An IPOPT iteration callback: counts iterations, stops the solve past `deadline`
+    (perf_counter s, or None)."""
+    import casadi as ca
+
+    class Tick(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("tick", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "ret"
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            if name == "f":
+                return ca.Sparsity.scalar()
+            if name in ("x", "lam_x"):
+                return ca.Sparsity.dense(nx)
+            if name in ("g", "lam_g"):
+                return ca.Sparsity.dense(ng)
+            return ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            if on_iteration is not None:
+                on_iteration(1)
+            return [1 if deadline is not None and time.perf_counter() > deadline else 0]
+
+    return Tick()
+
+
+def _solve(job, pb, w0, max_iter, on_iteration, deadline):
+    import casadi as ca
+
+    t0 = time.perf_counter()
+    opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
+            "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
+            "ipopt.sb": "yes"}
+    tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
+    opts["iteration_callback"] = tick
+    solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)
+    sol = solver(x0=w0, lbx=pb.lbw, ubx=pb.ubw, lbg=pb.lbg, ubg=pb.ubg)
+    w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
+    stats = solver.stats()
+    basis = problem.node_basis(job)
+    vault = problem.vault(job.scenario, basis.to_torques(w[:21]))
+    ev = problem.score(job.scenario, vault, job.bounds)
+    defect = float(np.max(np.abs(g[:10]), initial=0.0))
+    return w, g, {"iterations": int(stats["iter_count"]), "status": stats["return_status"],
+                  "converged": bool(stats["success"]), "wall_s": time.perf_counter() - t0,
+                  "transcription_height_m": float(-sol["f"]), "height_m": ev.height_m,
+                  "feasible": ev.feasible, "max_violation": ev.max_violation,
+                  "released": vault.pole_released, "release_time_s": vault.release_time_s,
+                  "defect": defect}
+
+
+def vault_times(job, x):
+    """(full steps before the release, row of the smallest chord, max-bend time, release
+    time, chord samples) of the vault of the node-basis point x."""
+    r = problem.vault(job.scenario, problem.node_basis(job).to_torques(x))
+    if not r.pole_released:
+        raise ValueError(f"the start does not complete a vault ({r.stop_reason})")
+    dt = job.scenario.timestep_s
+    T = r.release_time_s
+    n = math.floor(T / dt + 1e-9)
+    n -= n * dt >= T - 1e-9
+    tr = r.trajectory
+    chord = np.asarray(tr["chord_m"])
+    return n, int(np.argmin(chord)), constraints.max_bend_time(tr["t_s"], chord), T, chord
+
+
+def bend_rows(chord, within_m):
+    """The rows of the chord's local minima within `within_m` of its smallest (the
+    smallest first): where two dips are nearly equal the max-bend time, and with it the
+    hand narrowing, can start at either."""
+    i = int(np.argmin(chord))
+    rows = [i] + [k for k in range(2, len(chord) - 1) if k != i and chord[k] <= chord[k - 1]
+                  and chord[k] <= chord[k + 1] and chord[k] - chord[i] <= within_m]
+    return [k for k in rows if 2 <= k <= len(chord) - 2]
+
+
+def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
+    """The exact transcription's answer from the node-basis point x0 (`direct.Outcome`):
+    the stages of the module docstring within `direct_iterations` IPOPT iterations in
+    all (and `direct_seconds`, where set); of every stage's answer simulated again, the
+    one `direct.preference` puts first (feasible, then the highest).
+
+    on_iteration: optional callable(1) at every IPOPT iteration. threads: CasADi
+    evaluates the steps of a transcription on this many threads.
+    """
+    from mjvault.optimize.direct import Outcome, Stage
+
+    s, b = job.settings, job.bounds
+    m = model(job.scenario, problem.node_basis(job), b)
+    dt = m.dt
+    began = time.perf_counter()
+    deadline = began + s.direct_seconds if s.direct_seconds else None
+    left = [s.direct_iterations]
+    stages: list[Stage] = []
+    answers = []  # (key, x, record) of every stage whose answer vaults
+
+    def spent() -> bool:
+        return left[0] <= 0 or (deadline is not None and time.perf_counter() >= deadline)
+
+    def run(name, pb, w0):
+        w, g, rec = _solve(job, pb, w0, min(STAGE_ITERATIONS, left[0]), on_iteration, deadline)
+        left[0] -= rec["iterations"]
+        stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"], rec["height_m"],
+                            rec["feasible"], rec["converged"], (), 0))
+        if rec["released"]:
+            key = (rec["feasible"], rec["height_m"] if rec["feasible"] else -rec["max_violation"])
+            answers.append((key, -len(answers), w[:21].copy(), rec))
+        return w, g, rec
+
+    def outcome(message=None):
+        wall = time.perf_counter() - began
+        used = s.direct_iterations - left[0]
+        if not answers:
+            return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
+                           message or "no stage ended in a vault", used, wall, tuple(stages))
+        _, _, x, rec = max(answers, key=lambda a: a[:2])
+        return Outcome(x, rec["height_m"], rec["transcription_height_m"], rec["feasible"],
+                       rec["max_violation"], rec["defect"], rec["converged"], rec["status"],
+                       used, wall, tuple(stages))
+
+    try:
+        x = np.asarray(x0, dtype=float)
+        _, _, tb, T, _ = vault_times(job, x)
+        hands = [s.direct_relax_hand_Nm] if s.direct_relax_hand_Nm else []
+        if s.direct_tighten == "two-phase" or not hands:
+            hands.append(b.hand_torque_release_Nm)
+        for hand in hands:
+            if spent():
+                return outcome()
+            pb = TwoPhase(m, max(PHASE_MIN_STEPS, round(tb / dt)),
+                          max(PHASE_MIN_STEPS, round((T - tb) / dt)), hand, threads)
+            w, _, rec = run(f"two-phase, hand to {hand:g} N m", pb, pb.guess(x, tb, T))
+            if rec["released"]:
+                x = w[:21]
+                tb, T = pb.times(w)
+        n, _, _, T, chord = vault_times(job, x)
+        for branch in bend_rows(chord, BRANCH_M):
+            xb, Tb, nb, ib = x, T, n, branch
+            for _ in range(GRID_ROUNDS):
+                if spent() or not 2 <= ib <= nb - 1:
+                    break
+                pb = Grid(m, nb, ib, threads)
+                w, g, rec = run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
+                                pb.guess(xb, Tb))
+                if not rec["released"]:
+                    break
+                xb, Tb = w[:21], float(w[21])
+                n_next, touching = pb.moves(w, g)
+                ib_next = vault_times(job, xb)[1] if touching else ib
+                if (n_next, ib_next) == (nb, ib):
+                    break
+                nb, ib = n_next, ib_next
+    except ValueError as exc:  # the start does not vault
+        return outcome(str(exc))
+    return outcome()

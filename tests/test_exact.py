@@ -1,0 +1,170 @@
+"""The direct method with exact derivatives (mjvault.optimize.exact), against the
+simulator it transcribes and against differences of itself."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import example_torques
+
+from mjvault.core.scenario import BENCHMARK
+from mjvault.io.config import ConfigError
+from mjvault.optimize import constraints, exact, problem
+from mjvault.optimize.job import Job, Settings, load_job
+
+ca = pytest.importorskip("casadi")
+
+STARTS = Path(__file__).parents[1] / "docs" / "notes" / "data" / "exact-starts.json"
+# The B-splines pass through the pole table's nodes and differ from the table's own
+# interpolation between them by ~1e-9 of the force: over 50 steps of 10 ms the state
+# moved 3e-10 (measured on an optimum); rounding alone would give ~1e-13.
+STATE_ATOL = 1e-8
+# The transcription's objective and path values at a vault are the simulator's numbers
+# computed again (B-spline force aside): the same 1e-8.
+VALUE_ATOL = 1e-8
+# Central differences with a step of 1e-6 on O(1) variables: truncation ~1e-12 × the
+# third derivative (the stiff pole makes it ~1e3), rounding ~1e-10 / 1e-6.
+DIFFERENCE_RTOL = 1e-5
+EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_Nm=200.0)
+
+
+@pytest.fixture(scope="module")
+def vault():
+    """The example torques' benchmark vault (it lets go of the pole at 0.89 s), its
+    node-basis point and the job's CasADi model."""
+    job = Job(settings=EXACT)
+    basis = problem.node_basis(job)
+    x = basis.from_torques(example_torques())
+    result = problem.vault(BENCHMARK, basis.to_torques(x))
+    assert result.pole_released
+    return job, x, result, exact.model(job.scenario, basis, job.bounds)
+
+
+def test_the_casadi_vault_is_the_simulators_on_its_grid(vault):
+    """One RK4 step of the CasADi model a row reproduces the simulator's trajectory
+    (MuJoCo's dynamics and the pole table's force) over the first 0.5 s."""
+    _, x, result, m = vault
+    tr = result.trajectory
+    cols = ("arm_x_m", "arm_z_m", "arm_angle_rad", "shoulder_angle_rad", "hip_angle_rad",
+            "arm_vx_mps", "arm_vz_mps", "arm_angvel_radps", "shoulder_angvel_radps",
+            "hip_angvel_radps")
+    states = np.c_[[tr[c] for c in cols]].T
+    assert np.allclose(m.y0, states[0], atol=1e-12, rtol=0)
+    y = m.y0
+    worst = 0.0
+    for k in range(50):
+        y = np.array(m.step(y, x, k * m.dt, m.dt)).ravel()
+        worst = max(worst, float(np.max(np.abs(y - states[k + 1]))))
+    assert worst < STATE_ATOL
+    assert worst > 0.0  # two implementations, not one compared with itself
+
+
+def test_a_grid_transcription_at_a_vault_is_that_vault(vault):
+    """At the simulator's own vault (defects zero) the grid transcription's objective is
+    the vault's height and its hand, shoulder-power and release rows give the values
+    the optimiser's constraints compute from the trajectory."""
+    job, x, result, m = vault
+    n, ib, tb, T, _ = exact.vault_times(job, x)
+    pb = exact.Grid(m, n, ib)
+    w = pb.guess(x, T)
+    g = np.array(ca.Function("g", [pb.w], [pb.g])(w)).ravel()
+    f = float(ca.Function("f", [pb.w], [pb.f])(w))
+    rows = g[:pb.k * (n + 1)].reshape(n + 1, pb.k)
+    assert np.max(np.abs(rows[:, :10])) < 1e-12  # the defects
+    assert abs(-f - result.height_m) < VALUE_ATOL
+    e = problem.score(BENCHMARK, result, job.bounds)
+    hand = max(np.max(np.abs(rows[:, 10])), np.max(np.abs(rows[ib - 1:, pb.k + pb.NARROWED])))
+    assert abs((hand - 1.0) - e.g["hand_torque"]) < VALUE_ATOL
+    assert abs((np.max(np.abs(rows[:, 13])) - 1.0) - e.g["shoulder_power"]) < VALUE_ATOL
+    assert abs(float(rows[-1, pb.k + pb.BELOW_RELEASE])) < 1e-9  # the chord at release
+    assert T == pytest.approx(result.release_time_s, abs=1e-12)
+    assert exact.constraints.max_bend_time(result.trajectory["t_s"],
+                                           result.trajectory["chord_m"]) == pytest.approx(tb)
+
+
+def test_first_and_second_derivatives_match_differences(vault):
+    """The Jacobian of the constraints and the Hessian of the Lagrangian, along random
+    directions, against central differences of the constraints and of the Lagrangian's
+    gradient."""
+    job, x, _, m = vault
+    n, ib, _, T, _ = exact.vault_times(job, x)
+    pb = exact.Grid(m, n, ib)
+    w = pb.guess(x, T)
+    lam = ca.MX.sym("lam", pb.g.shape[0])
+    lag = pb.f + ca.dot(lam, pb.g)
+    g = ca.Function("g", [pb.w], [pb.g])
+    jac = ca.Function("J", [pb.w], [ca.jacobian(pb.g, pb.w)])
+    grad = ca.Function("dL", [pb.w, lam], [ca.gradient(lag, pb.w)])
+    hess = ca.Function("H", [pb.w, lam], [ca.hessian(lag, pb.w)[0]])
+    rng = np.random.default_rng(3)
+    l0 = rng.normal(size=pb.g.shape[0])
+    J, H = np.array(jac(w)), np.array(hess(w, l0))
+    eps = 1e-6
+    for _ in range(3):
+        d = rng.normal(size=w.size)
+        dg = (np.array(g(w + eps * d)) - np.array(g(w - eps * d))).ravel() / (2 * eps)
+        dl = (np.array(grad(w + eps * d, l0)) - np.array(grad(w - eps * d, l0))).ravel() / (2 * eps)
+        for exact_value, difference in ((J @ d, dg), (H @ d, dl)):
+            assert np.max(np.abs(exact_value - difference)) <= DIFFERENCE_RTOL * (
+                1.0 + np.max(np.abs(exact_value)))
+
+
+def test_bend_rows_are_the_nearly_equal_dips_of_the_chord():
+    chord = np.array([4.3, 4.0, 3.5, 3.1000, 3.2, 3.3, 3.1005, 3.4, 3.9, 4.3])
+    assert exact.bend_rows(chord, 1e-3) == [3, 6]
+    assert exact.bend_rows(chord, 1e-4) == [3]
+
+
+def test_exact_derivatives_are_a_setting_checked_by_name(tmp_path):
+    """A wrong value is refused naming the field; a job the transcription cannot
+    model (a muscle job) is refused at loading, with what it needs."""
+    with pytest.raises(ConfigError, match="optimizer.direct_derivatives: must be one of"):
+        Settings(direct_derivatives="analytic")
+    with pytest.raises(ConfigError, match="optimizer.direct_tighten: must be one of"):
+        Settings(direct_tighten="never")
+    path = tmp_path / "job.toml"
+    path.write_text('[scenario]\nbase = "benchmark"\nactuators = "muscle"\n\n[optimizer]\n'
+                    'method = "direct"\ndirect_derivatives = "exact"\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match=r'optimizer.direct_derivatives: "exact" needs a '
+                                          r'torque-actuated vaulter'):
+        load_job(path)
+    assert exact.supported(Job(settings=EXACT)) is None
+
+
+def test_the_exact_settings_leave_other_digests_alone():
+    """The default ("differences") is not part of a job's identity, so checkpoints and
+    sweeps of earlier jobs resume; choosing "exact" changes it."""
+    base = Job(settings=Settings(method="direct"))
+    assert "direct_derivatives" not in base.identity_dict()["optimizer"]
+    assert base.replace_settings(direct_derivatives="exact").digest() != base.digest()
+
+
+def test_a_spent_budget_returns_the_best_stage_so_far(vault):
+    """direct_iterations bounds a start's iterations over all its stages; the answer is
+    the best stage answer simulated again, and a start that does not vault is refused
+    with the simulator's reason."""
+    job, x, _, _ = vault
+    few = job.replace_settings(direct_iterations=4)
+    ticks = []
+    o = exact.solve_start(few, x, on_iteration=ticks.append)
+    assert o.iterations == sum(st.iterations for st in o.stages) <= 4
+    assert len(ticks) >= o.iterations  # IPOPT also calls back at each start point
+    assert o.stages[0].name == "two-phase, hand to 200 N m"
+    assert o.x is not None and np.isfinite(o.height_m)
+    worse = exact.solve_start(few, np.full(21, -2.0))
+    assert worse.x is None and "does not complete a vault" in worse.message
+
+
+@pytest.mark.slow
+def test_a_benchmark_search_start_reaches_the_one_optimum():
+    """A start of the benchmark search (seed 61's first, 5.2 m infeasible) is taken to
+    the optimum every untuned seed reached (docs/notes/direct-method.md), feasible by
+    single shooting, the transcription and the re-simulation within 1e-8 m."""
+    x0 = np.array(json.loads(STARTS.read_text())["seed61-0"])
+    job = Job(settings=dataclasses.replace(EXACT, direct_iterations=3000))
+    o = exact.solve_start(job, x0, threads=2)
+    assert o.feasible and o.max_violation <= constraints.FEASIBILITY_TOL
+    assert o.height_m == pytest.approx(9.1092360, abs=1e-6)
+    assert abs(o.height_m - o.transcription_height_m) < VALUE_ATOL
