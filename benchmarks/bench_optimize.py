@@ -5,8 +5,8 @@
    evaluations, wall and CPU time per run, and the evaluations and wall time until the
    best feasible height first came within 1 % of the final one (from the history rows).
 2. Initial guesses (the thesis' robustness test, its Fig. 24): the final torques of
-   seed 1 in the node basis (mjvault.optimize.basis.NodeBasis), each of the 21
-   coordinates scaled by a seeded random factor in [0.6, 1.4], and the open-loop
+   the first seed (with the job's own settings) in the node basis
+   (mjvault.optimize.basis.NodeBasis), each of the 21 coordinates scaled by a seeded random factor in [0.6, 1.4], and the open-loop
    phases (CMA-ES, then SLSQP) run from there with the job's seed
    (`optimize(job, initial_torques=guess)`).
 
@@ -29,10 +29,14 @@ against the criteria 1 mm and 0.1 %.
 3. Methods (`--methods single_shooting,direct`): the seeds of step 1 for each optimiser
    method in turn, in this process, and per seed the ratio of the heights and of the
    wall times against the first method (the guesses use the job's own method). A
-   direct method may name its NLP solver: `direct:ipopt`, `direct:slsqp`.
+   direct method may name its NLP solver: `direct:ipopt`, `direct:slsqp`. A method may
+   also be a job file (`optimize/benchmark_exact.toml`): its optimiser settings, on
+   the scenario and bounds of --job, which it must share.
 
     python benchmarks/bench_optimize.py [--seeds 10] [--first-seed 1] [--guesses 10]
         [--workers 2] [--methods single_shooting,direct:slsqp,direct:ipopt] [--json FILE]
+    python benchmarks/bench_optimize.py --job optimize/benchmark_exact.toml \
+        --methods optimize/benchmark.toml,optimize/benchmark_exact.toml --first-seed 71
 """
 
 from __future__ import annotations
@@ -249,7 +253,14 @@ def main():
     args = parser.parse_args()
     job = load_job(args.job).replace_settings(workers=args.workers)
     methods = args.methods.split(",") if args.methods else [job.settings.method]
+    settings_of = {}  # method → the job's settings it runs with (seed and workers set per run)
     for m in methods:
+        if m.endswith(".toml"):
+            other = load_job(m)
+            if (other.scenario, other.bounds) != (job.scenario, job.bounds):
+                parser.error(f"--methods: {m} has another scenario or other bounds than {args.job}")
+            settings_of[m] = other.settings
+            continue
         name, _, solver = m.partition(":")
         if name not in METHODS:
             parser.error(f"--methods: unknown method {m!r} (one of {', '.join(METHODS)})")
@@ -264,19 +275,24 @@ def main():
     by_method, seed1 = {}, None
     for method in methods:
         runs = by_method[method] = []
-        name, _, solver = method.partition(":")
-        changes = {"method": name} | ({"direct_solver": solver} if solver else {})
+        if method in settings_of:
+            name, changes = settings_of[method].method, dataclasses.asdict(settings_of[method])
+            changes.pop("workers")
+        else:
+            name, _, solver = method.partition(":")
+            changes = {"method": name} | ({"direct_solver": solver} if solver else {})
         for seed in seeds:
-            tag = f"seed {seed}" if len(methods) == 1 else f"{method[:12]} {seed}"
-            run, res = _run(tag, job.replace_settings(seed=seed, **changes))
+            tag = f"seed {seed}" if len(methods) == 1 else f"{pathlib.Path(method).stem[:12]} {seed}"
+            changes["seed"] = seed
+            run, res = _run(tag, job.replace_settings(**changes))
             runs.append(run)
-            if seed == 1 and name == job.settings.method:
+            if seed == seeds[0] and job.replace_settings(**changes) == job.replace_settings(seed=seed):
                 seed1 = res
             _progress(run)
     seed_runs = by_method[methods[0]]
     guess_runs = []
     if args.guesses and seed1 is not None:
-        base = job.replace_settings(seed=1)
+        base = job.replace_settings(seed=seeds[0])
         for k in range(1, args.guesses + 1):
             guess = scaled_guess(base, seed1.torques, np.random.default_rng(k))
             guess_runs.append(run_from_guess(f"guess {k}", base, guess))
@@ -319,7 +335,7 @@ def main():
         print()
     if guess_runs:
         print()
-        print_table(f"seed-1 optimum × U({GUESS_FACTORS[0]}, {GUESS_FACTORS[1]}) per node "
+        print_table(f"seed-{seeds[0]} optimum × U({GUESS_FACTORS[0]}, {GUESS_FACTORS[1]}) per node "
                     f"coordinate, open-loop phases from there", guess_runs)
     print()
     src = report["source"]

@@ -444,12 +444,15 @@ def _ticker(nx, ng, on_iteration, deadline):
 
 
 def _solve(job, pb, w0, max_iter, on_iteration, deadline):
+    """IPOPT on a transcription from w0; its answer simulated again and scored. A trial
+    point where a function is not a number (the pole table's domain left) makes IPOPT
+    cut its step, as it is built to: CasADi's warning for it is not shown."""
     import casadi as ca
 
     t0 = time.perf_counter()
     opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
             "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
-            "ipopt.sb": "yes"}
+            "ipopt.sb": "yes", "show_eval_warnings": False}
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
     opts["iteration_callback"] = tick
     solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)

@@ -82,6 +82,13 @@ _DIRECT_DISTINCT = 1e-3
 # holds every solve's whole iteration budget, so with the direct method the ETA is an
 # upper bound (solves that converge end sooner).
 DIRECT_ITERATION_VAULTS = 50
+# With exact derivatives (`direct_derivatives = "exact"`) an IPOPT iteration (the
+# exact Hessian of the Lagrangian, on the workers' threads) takes about 0.4 s, the time
+# of ~200 vaults on two workers, and a start typically converges in 400-600 iterations
+# of its `direct_iterations`: the plan counts EXACT_PLAN_ITERATIONS a start (at most
+# the budget), and grows with the iterations where a start needs more.
+EXACT_ITERATION_VAULTS = 200
+EXACT_PLAN_ITERATIONS = 600
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,9 +171,24 @@ def _direct_budget(s) -> int:
     """Every direct solve's iteration budget, in vaults (0 without the direct method;
     where the hand narrowing is relaxed first, two solves a start and, with IPOPT, a
     third if the second ends infeasible: `direct.solve_start`)."""
+    if s.method != "direct":
+        return 0
+    if s.direct_derivatives == "exact":
+        return s.direct_starts * _direct_plan_iterations(s) * EXACT_ITERATION_VAULTS
     stages = (2 if s.direct_solver == "slsqp" else 3) if s.direct_relax_hand_Nm else 1
-    return s.direct_starts * stages * s.direct_iterations * DIRECT_ITERATION_VAULTS \
-        if s.method == "direct" else 0
+    return s.direct_starts * stages * s.direct_iterations * DIRECT_ITERATION_VAULTS
+
+
+def _direct_plan_iterations(s) -> int:
+    """Iterations a direct start is planned to take (its budget; with exact derivatives
+    its typical count within that budget)."""
+    if s.direct_derivatives == "exact":
+        return min(s.direct_iterations, EXACT_PLAN_ITERATIONS)
+    return s.direct_iterations
+
+
+def _direct_iteration_vaults(s) -> int:
+    return EXACT_ITERATION_VAULTS if s.direct_derivatives == "exact" else DIRECT_ITERATION_VAULTS
 
 
 def direct_starts(settings, state: SearchState) -> list[np.ndarray]:
@@ -599,13 +621,17 @@ class _Search:
         n_starts = len(starts)
 
         before = st.evaluations  # the progress counts iterations as vaults after these
-        budget = s.direct_iterations * n_starts
+        budget = _direct_plan_iterations(s) * n_starts
+        per = _direct_iteration_vaults(s)
+        solver = "ipopt (exact)" if s.direct_derivatives == "exact" else s.direct_solver
+
+        seen = [0]
 
         def on_iterations(done):
+            seen[0] = done
             if self.progress is not None:
-                self.tell("direct", f"direct {n_starts} starts | {done} {s.direct_solver} "
-                          f"iterations | best feasible {self.best_text()}",
-                          before + min(done, budget) * DIRECT_ITERATION_VAULTS)
+                self.tell("direct", f"direct {n_starts} starts | {done} {solver} "
+                          f"iterations | best feasible {self.best_text()}", before + done * per)
 
         outcomes = self.workers.direct(starts, on_iterations=on_iterations)
         st.direct = tuple(outcomes)
@@ -629,7 +655,7 @@ class _Search:
             heights = ", ".join(f"{o.height_m:.3f}" for o in outcomes)
             self.tell("direct", f"direct done | best feasible {h:.3f} m | {n_starts} starts: "
                       f"{heights} m | {levels.levels(outcomes).text()}",
-                      before + budget * DIRECT_ITERATION_VAULTS)
+                      before + max(budget, seen[0]) * per)
 
     # --- the result ------------------------------------------------------------------
 
