@@ -39,7 +39,7 @@ def vault():
     x = basis.from_torques(example_torques())
     result = problem.vault(BENCHMARK, basis.to_torques(x))
     assert result.pole_released
-    return job, x, result, exact.model(job.scenario, basis, job.bounds)
+    return job, x, result, exact.model(job.scenario, exact.Poly6(basis), job.bounds)
 
 
 def test_the_casadi_vault_is_the_simulators_on_its_grid(vault):
@@ -66,7 +66,7 @@ def test_a_grid_transcription_at_a_vault_is_that_vault(vault):
     the vault's height and its hand, shoulder-power and release rows give the values
     the optimiser's constraints compute from the trajectory."""
     job, x, result, m = vault
-    n, ib, tb, T, _ = exact.vault_times(job, x)
+    n, ib, tb, T, _ = exact.vault_times(job, problem.node_basis(job).to_torques(x))
     pb = exact.Grid(m, n, ib)
     w = pb.guess(x, T)
     g = np.array(ca.Function("g", [pb.w], [pb.g])(w)).ravel()
@@ -89,7 +89,7 @@ def test_first_and_second_derivatives_match_differences(vault):
     directions, against central differences of the constraints and of the Lagrangian's
     gradient."""
     job, x, _, m = vault
-    n, ib, _, T, _ = exact.vault_times(job, x)
+    n, ib, _, T, _ = exact.vault_times(job, problem.node_basis(job).to_torques(x))
     pb = exact.Grid(m, n, ib)
     w = pb.guess(x, T)
     lam = ca.MX.sym("lam", pb.g.shape[0])
@@ -109,6 +109,32 @@ def test_first_and_second_derivatives_match_differences(vault):
         for exact_value, difference in ((J @ d, dg), (H @ d, dl)):
             assert np.max(np.abs(exact_value - difference)) <= DIFFERENCE_RTOL * (
                 1.0 + np.max(np.abs(exact_value)))
+
+
+def test_free_controls_transcribe_the_simulators_free_vault(vault):
+    """Free controls (piecewise-linear knot torques): on the simulator's grid the
+    transcription at the vault of `free.NodeTorques` (the example torques sampled at
+    knots every 50 ms) has zero defects and that vault's height, and its torque at each
+    row is the simulator's."""
+    job, x, result, _ = vault
+    space = exact.free_space(job, result.release_time_s)
+    u = space.coordinates(problem.node_basis(job).to_torques(x))
+    controls = space.controls(u)
+    free_vault = problem.vault(BENCHMARK, controls)
+    assert free_vault.pole_released
+    m = exact.model(BENCHMARK, exact.Free(space), job.bounds)
+    n, ib, _, T, _ = exact.vault_times(job, controls)
+    pb = exact.Grid(m, n, ib)
+    w = pb.guess(u, T)
+    g = np.array(ca.Function("g", [pb.w], [pb.g])(w)).ravel()
+    rows = g[:pb.k * (n + 1)].reshape(n + 1, pb.k)
+    assert np.max(np.abs(rows[:, :10])) < 1e-12
+    f = float(ca.Function("f", [pb.w], [pb.f])(w))
+    assert abs(-f - free_vault.height_m) < VALUE_ATOL
+    hand = rows[:, 10] * job.bounds.hand_torque_Nm  # the row's T1 over its bound
+    assert np.allclose(hand, free_vault.trajectory["torque_hand_Nm"][1:], atol=1e-9, rtol=0)
+    with pytest.raises(ValueError, match="not a whole number of steps"):
+        exact.free_space(job, 1.0, step_s=0.015)
 
 
 def test_bend_rows_are_the_nearly_equal_dips_of_the_chord():

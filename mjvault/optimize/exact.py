@@ -28,6 +28,7 @@ energy bound (`supported`).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -39,8 +40,8 @@ from mjvault.core.rk4 import rk4_step
 from mjvault.core.vaulter.anthropometry import segments
 from mjvault.core.vaulter.initial import initial_state
 from mjvault.core.vaulter.kinematics import GRAVITY_MPS2
-from mjvault.optimize import constraints, problem
-from mjvault.optimize.basis import chebyshev_nodes
+from mjvault.optimize import constraints, free, problem
+from mjvault.optimize.basis import NodeBasis, chebyshev_nodes
 
 # The B-splines' grid over (q, ν) = (sqrt(1 − c/L), μ/q): 200 × 201 nodes, ν to ±9.8.
 SPLINE_NODES = (200, 201)
@@ -109,33 +110,120 @@ EXTRAS = ("chord", "chord_rate", "p_chord", "base_t", "tip_t", "hand_z", "should
 IEX = {k: i for i, k in enumerate(EXTRAS)}
 
 
-class Model:
-    """One job's vault in CasADi: f(y, τ) → ẏ, the extras at (y, τ), the poly6 torques
-    of a node-basis point and one RK4 step; y = (qpos, qvel) as the simulator's."""
+@dataclasses.dataclass(frozen=True)
+class Poly6:
+    """The 21 poly6 coefficients through the node basis: a stage sees them all."""
 
-    def __init__(self, scenario, basis, bounds):
+    basis: NodeBasis
+
+    @property
+    def dim(self) -> int:
+        return 21
+
+    def torque(self, xs, t):
+        """(T1, T2, T3) at time t of the poly6 through the node-basis point xs."""
         import casadi as ca
 
-        self.scenario, self.basis, self.bounds = scenario, basis, bounds
+        vinv = np.linalg.inv(np.vander(chebyshev_nodes(self.basis.duration_s), 7))
+        powers = ca.vertcat(*[t**k for k in range(6, -1, -1)])
+        return ca.vertcat(*[ca.dot(powers, ca.mtimes(ca.DM(vinv), xs[7 * i:7 * i + 7]
+                                                      * self.basis.scales_Nm[i]))
+                            for i in range(3)])
+
+    stage_dim = dim
+    at = torque
+
+    def stage_columns(self, u, t0s):
+        """The stages' control inputs for steps starting at t0s (u: all coordinates)."""
+        import casadi as ca
+
+        return ca.repmat(u, 1, len(t0s))
+
+    def stage_value(self, u, t0):
+        return u
+
+    def controls(self, u):
+        return self.basis.to_torques(u)
+
+
+@dataclasses.dataclass(frozen=True)
+class Free:
+    """Free controls (`mjvault.optimize.free.FreeSpace`): knot torques over their
+    bounds, piecewise linear; a step sees the two knots about it (the knot spacing a
+    whole number of steps, so that no step straddles a knot)."""
+
+    space: free.FreeSpace
+
+    @property
+    def dim(self) -> int:
+        return self.space.dim
+
+    stage_dim = 7  # left knot (3), right knot (3), the left knot's time
+
+    def torque(self, xs, t):
+        import casadi as ca
+
+        frac = (t - xs[6]) / self.space.step_s
+        return ca.vertcat(*[self.space.scales_Nm[j] * (xs[j] + frac * (xs[3 + j] - xs[j]))
+                            for j in range(3)])
+
+    def at(self, u, t):
+        """The torques at the knot time t (u: all coordinates)."""
+        import casadi as ca
+
+        i, k = round(t / self.space.step_s), self.space.knots
+        return ca.vertcat(*[self.space.scales_Nm[j] * u[j * k + i] for j in range(3)])
+
+    def _knot(self, t0):
+        i = math.floor(t0 / self.space.step_s + 1e-9)
+        if i + 1 >= self.space.knots:
+            raise ValueError(f"the free controls' {self.space.knots} knots end before "
+                             f"{t0:.3f} s")
+        return i
+
+    def stage_columns(self, u, t0s):
+        import casadi as ca
+
+        k = self.space.knots
+        cols = []
+        for t0 in t0s:
+            i = self._knot(t0)
+            cols.append(ca.vertcat(u[i], u[k + i], u[2 * k + i], u[i + 1], u[k + i + 1],
+                                   u[2 * k + i + 1], i * self.space.step_s))
+        return ca.horzcat(*cols)
+
+    def stage_value(self, u, t0):
+        i, k = self._knot(t0), self.space.knots
+        u = np.asarray(u, dtype=float)
+        return np.r_[u[i], u[k + i], u[2 * k + i], u[i + 1], u[k + i + 1], u[2 * k + i + 1],
+                     i * self.space.step_s]
+
+    def controls(self, u):
+        return self.space.controls(u)
+
+
+class Model:
+    """One job's vault in CasADi: f(y, τ) → ẏ, the extras at (y, τ) and one RK4 step
+    of the controls (`Poly6` or `Free`); y = (qpos, qvel) as the simulator's."""
+
+    def __init__(self, scenario, controls, bounds):
+        import casadi as ca
+
+        self.scenario, self.controls, self.bounds = scenario, controls, bounds
         self.dt = scenario.timestep_s
         self.release = scenario.release_chord_fraction * scenario.pole_length_m
         seg = segments(scenario.body_mass_kg, scenario.body_height_m)
         init = initial_state(scenario, seg)
         self.y0 = np.array(list(init.qpos) + list(init.qvel), dtype=float)
-        self.vinv = np.linalg.inv(np.vander(chebyshev_nodes(basis.duration_s), 7))
         self.F, self.EX = _functions(scenario, seg)
-        y, xn, t0, h = ca.SX.sym("y", 10), ca.SX.sym("x", 21), ca.SX.sym("t0"), ca.SX.sym("h")
-        self.step = ca.Function("step", [y, xn, t0, h], [rk4_step(
-            lambda t, yy: self.F(yy, self.torque(xn, t)), t0, y, h)])
+        y, xs = ca.SX.sym("y", 10), ca.SX.sym("x", controls.stage_dim)
+        t0, h = ca.SX.sym("t0"), ca.SX.sym("h")
+        self.step = ca.Function("step", [y, xs, t0, h], [rk4_step(
+            lambda t, yy: self.F(yy, controls.torque(xs, t)), t0, y, h)])
 
-    def torque(self, xnodes, t):
-        """(T1, T2, T3) at time t of the poly6 through the node-basis point xnodes."""
-        import casadi as ca
-
-        powers = ca.vertcat(*[t**k for k in range(6, -1, -1)])
-        return ca.vertcat(*[ca.dot(powers, ca.mtimes(ca.DM(self.vinv), xnodes[7 * i:7 * i + 7]
-                                                      * self.basis.scales_Nm[i]))
-                            for i in range(3)])
+    def advance(self, y, u, t0, h):
+        """One step of the numeric state y under all coordinates u."""
+        return np.array(self.step(y, self.controls.stage_value(u, t0), t0, h)).ravel()
 
     @property
     def controls_rows(self) -> int:
@@ -247,8 +335,10 @@ def _functions(sc, seg):
 
 
 @functools.lru_cache(maxsize=4)
-def model(scenario, basis, bounds) -> Model:
-    return Model(scenario, basis, bounds)
+def model(scenario, controls, bounds) -> Model:
+    """The Model of a job's scenario and bounds in these controls (`Poly6` of the
+    job's node basis, or `Free`), built once per process."""
+    return Model(scenario, controls, bounds)
 
 
 def _stack(rows):
@@ -270,12 +360,14 @@ class TwoPhase:
     def __init__(self, m: Model, n1: int, n2: int, hand_release_Nm: float, threads: int = 1):
         import casadi as ca
 
+        if not isinstance(m.controls, Poly6):
+            raise TypeError("the two-phase transcription is of poly6 controls")
         hand = m.bounds.hand_torque_Nm
         yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", 21)
         t0, h, tbs, Ts, cbs, is2 = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb", "is2"))
         t = t0 + h
         hb = hand + is2 * (t - tbs) / (Ts - tbs) * (hand_release_Nm - hand)
-        ex, path = m.path(y, m.torque(xs, t), hb)
+        ex, path = m.path(y, m.controls.torque(xs, t), hb)
         rows = [(e, 0, 0) for e in ca.vertsplit(y - m.step(yp, xs, t0, h))] + path
         rows += [(ex[IEX["chord"]] - cbs, 0, np.inf),
                  (ex[IEX["chord"]] - m.release, -np.inf, 0)]
@@ -297,7 +389,7 @@ class TwoPhase:
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.BEND, n1 - 1] = -np.inf  # the bend row against itself
         HI[k + self.BELOW_RELEASE, N - 1] = np.inf  # the release row: a terminal equality
-        _, path0 = m.path(ca.DM(m.y0), m.torque(xn, 0.0), hand)
+        _, path0 = m.path(ca.DM(m.y0), m.controls.at(xn, 0.0), hand)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         g, lbg, ubg = _stack(path0[:m.controls_rows] + [(ex_b[IEX["chord_rate"]], 0, 0)] + term
                              + [(T - tb, 0.1, np.inf)])
@@ -307,7 +399,7 @@ class TwoPhase:
         self.f = -height
         self.lbw = np.r_[np.full(21, -CONTROL_BOX), 0.2, 0.5, np.full(10 * N, -np.inf)]
         self.ubw = np.r_[np.full(21, CONTROL_BOX), 1.0, 1.5, np.full(10 * N, np.inf)]
-        self.m, self.n1, self.n2 = m, n1, n2
+        self.m, self.n1, self.n2, self.k, self.N = m, n1, n2, k, N
 
     def guess(self, xnodes, tb, T):
         ys, y = [], self.m.y0
@@ -332,11 +424,12 @@ class Grid:
     def __init__(self, m: Model, n: int, ib: int, threads: int = 1):
         import casadi as ca
 
-        b, dt = m.bounds, m.dt
-        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", 21)
+        b, dt, ctl = m.bounds, m.dt, m.controls
+        nc = self.nc = ctl.dim
+        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", ctl.stage_dim)
         t0, h, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb"))
         t = t0 + h
-        tau = m.torque(xs, t)
+        tau = ctl.torque(xs, t)
         ex, path = m.path(y, tau, b.hand_torque_Nm)
         narrowed = b.hand_torque_Nm + (t - tbs) / (Ts - tbs) * (
             b.hand_torque_release_Nm - b.hand_torque_Nm)
@@ -347,7 +440,7 @@ class Grid:
         stage = ca.Function("stage", [yp, y, xs, t0, h, tbs, Ts, cbs], [g])
 
         N = n + 1
-        xn, T, Ys = ca.MX.sym("x", 21), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
+        xn, T, Ys = ca.MX.sym("x", nc), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
         self.w = ca.vertcat(xn, T, ca.vec(Ys))
         hs = ca.horzcat(ca.DM(np.full(n, dt)).T, T - n * dt)
         yprev = ca.horzcat(ca.DM(m.y0), Ys[:, :-1])
@@ -359,38 +452,43 @@ class Grid:
         a = ((c2 - c1) / dt + (c0 - c1) / dt) / (2 * dt)
         bb = -(c0 - c1) / dt + a * dt
         tb = ib * dt - bb / (2 * a)
-        out = _map(stage, N, threads)(yprev, Ys, ca.repmat(xn, 1, N),
-                                      ca.DM(np.arange(N) * dt).T, hs, tb, T, c1)
+        t0s = np.arange(N) * dt
+        out = _map(stage, N, threads)(yprev, Ys, ctl.stage_columns(xn, t0s), ca.DM(t0s).T,
+                                      hs, tb, T, c1)
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.NARROWED, :ib - 1], HI[k + self.NARROWED, :ib - 1] = -np.inf, np.inf
         LO[k + self.BEND, ib - 1] = -np.inf
         HI[k + self.BELOW_RELEASE, N - 1] = np.inf
-        _, path0 = m.path(ca.DM(m.y0), m.torque(xn, 0.0), b.hand_torque_Nm)
+        _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0), b.hand_torque_Nm)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         g, lbg, ubg = _stack(path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)])
         self.g = ca.vertcat(ca.vec(out), g)
         self.lbg = np.r_[LO.ravel(order="F"), lbg]
         self.ubg = np.r_[HI.ravel(order="F"), ubg]
         self.f = -height
-        self.lbw = np.r_[np.full(21, -CONTROL_BOX), n * dt + 1e-5, np.full(10 * N, -np.inf)]
-        self.ubw = np.r_[np.full(21, CONTROL_BOX), (n + 1) * dt, np.full(10 * N, np.inf)]
-        self.m, self.n, self.ib, self.k = m, n, ib, k
+        self.lbw = np.r_[np.full(nc, -CONTROL_BOX), n * dt + 1e-5, np.full(10 * N, -np.inf)]
+        self.ubw = np.r_[np.full(nc, CONTROL_BOX), (n + 1) * dt, np.full(10 * N, np.inf)]
+        self.m, self.n, self.ib, self.k, self.N = m, n, ib, k, N
 
-    def guess(self, xnodes, T):
-        dt = self.m.dt
-        T = min(max(T, self.lbw[21]), self.ubw[21])
+    def guess(self, u, T):
+        dt, nc = self.m.dt, self.nc
+        T = min(max(T, self.lbw[nc]), self.ubw[nc])
         ys, y = [], self.m.y0
         for k in range(self.n + 1):
-            y = np.array(self.m.step(y, xnodes, k * dt, dt if k < self.n else T - self.n * dt)
-                         ).ravel()
+            y = self.m.advance(y, u, k * dt, dt if k < self.n else T - self.n * dt)
             ys.append(y)
-        return np.concatenate([xnodes, [T], np.ravel(ys)])
+        return np.concatenate([u, [T], np.ravel(ys)])
+
+    def split(self, w):
+        """(control coordinates, release time) of a point."""
+        return w[:self.nc], float(w[self.nc])
 
     def moves(self, w, g):
         """(release step, whether the bend row's neighbours touch it) of an answer."""
-        T = float(w[21])
-        n = self.n + int(T > self.ubw[21] - 1e-6) - int(T < self.lbw[21] + 1e-6)
+        nc = self.nc
+        T = float(w[nc])
+        n = self.n + int(T > self.ubw[nc] - 1e-6) - int(T < self.lbw[nc] + 1e-6)
         bend = g[:self.k * (self.n + 1)].reshape(self.n + 1, self.k)[:, self.k + self.BEND]
         touching = bool(min(bend[self.ib - 2], bend[self.ib]) < 1e-7)
         return n, touching
@@ -459,10 +557,10 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline):
     sol = solver(x0=w0, lbx=pb.lbw, ubx=pb.ubw, lbg=pb.lbg, ubg=pb.ubg)
     w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
     stats = solver.stats()
-    basis = problem.node_basis(job)
-    vault = problem.vault(job.scenario, basis.to_torques(w[:21]))
+    nc = pb.m.controls.dim
+    vault = problem.vault(job.scenario, pb.m.controls.controls(w[:nc]))
     ev = problem.score(job.scenario, vault, job.bounds)
-    defect = float(np.max(np.abs(g[:10]), initial=0.0))
+    defect = float(np.max(np.abs(g[:pb.k * pb.N].reshape(pb.N, pb.k)[:, :10]), initial=0.0))
     return w, g, {"iterations": int(stats["iter_count"]), "status": stats["return_status"],
                   "converged": bool(stats["success"]), "wall_s": time.perf_counter() - t0,
                   "transcription_height_m": float(-sol["f"]), "height_m": ev.height_m,
@@ -471,10 +569,10 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline):
                   "defect": defect}
 
 
-def vault_times(job, x):
+def vault_times(job, controls):
     """(full steps before the release, row of the smallest chord, max-bend time, release
-    time, chord samples) of the vault of the node-basis point x."""
-    r = problem.vault(job.scenario, problem.node_basis(job).to_torques(x))
+    time, chord samples) of the vault of these controls."""
+    r = problem.vault(job.scenario, controls)
     if not r.pole_released:
         raise ValueError(f"the start does not complete a vault ({r.stop_reason})")
     dt = job.scenario.timestep_s
@@ -496,6 +594,73 @@ def bend_rows(chord, within_m):
     return [k for k in rows if 2 <= k <= len(chord) - 2]
 
 
+class _Solves:
+    """The stages of one start: its iteration budget and deadline, each stage's record
+    (`direct.Stage`) and every answer that vaults."""
+
+    def __init__(self, job, m: Model, on_iteration):
+        s = job.settings
+        self.job, self.m, self.on_iteration = job, m, on_iteration
+        self.began = time.perf_counter()
+        self.deadline = self.began + s.direct_seconds if s.direct_seconds else None
+        self.left = s.direct_iterations
+        self.stages = []
+        self.answers = []  # (key, order, coordinates, record)
+
+    def spent(self) -> bool:
+        return self.left <= 0 or (self.deadline is not None
+                                  and time.perf_counter() >= self.deadline)
+
+    def run(self, name, pb, w0):
+        from mjvault.optimize.direct import Stage
+
+        w, g, rec = _solve(self.job, pb, w0, min(STAGE_ITERATIONS, self.left),
+                           self.on_iteration, self.deadline)
+        self.left -= rec["iterations"]
+        self.stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"],
+                                 rec["height_m"], rec["feasible"], rec["converged"], (), 0))
+        if rec["released"]:
+            key = (rec["feasible"], rec["height_m"] if rec["feasible"] else -rec["max_violation"])
+            self.answers.append((key, -len(self.answers), w[:pb.m.controls.dim].copy(), rec))
+        return w, g, rec
+
+    def grid(self, u, threads):
+        """Grid rounds from the vault of coordinates u, one branch per dip of its chord
+        within BRANCH_M of the smallest."""
+        m, job = self.m, self.job
+        n, _, _, T, chord = vault_times(job, m.controls.controls(u))
+        for branch in bend_rows(chord, BRANCH_M):
+            ub, Tb, nb, ib = u, T, n, branch
+            for _ in range(GRID_ROUNDS):
+                if self.spent() or not 2 <= ib <= nb - 1:
+                    break
+                pb = Grid(m, nb, ib, threads)
+                w, g, rec = self.run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
+                                     pb.guess(ub, Tb))
+                if not rec["released"]:
+                    break
+                ub, Tb = pb.split(w)
+                n_next, touching = pb.moves(w, g)
+                ib_next = vault_times(job, m.controls.controls(ub))[1] if touching else ib
+                if (n_next, ib_next) == (nb, ib):
+                    break
+                nb, ib = n_next, ib_next
+
+    def outcome(self, message=None):
+        from mjvault.optimize.direct import Outcome
+
+        wall = time.perf_counter() - self.began
+        used = self.job.settings.direct_iterations - self.left
+        if not self.answers:
+            return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
+                           message or "no stage ended in a vault", used, wall,
+                           tuple(self.stages))
+        _, _, x, rec = max(self.answers, key=lambda a: a[:2])
+        return Outcome(x, rec["height_m"], rec["transcription_height_m"], rec["feasible"],
+                       rec["max_violation"], rec["defect"], rec["converged"], rec["status"],
+                       used, wall, tuple(self.stages))
+
+
 def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
     """The exact transcription's answer from the node-basis point x0 (`direct.Outcome`):
     the stages of the module docstring within `direct_iterations` IPOPT iterations in
@@ -505,73 +670,60 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
     on_iteration: optional callable(1) at every IPOPT iteration. threads: CasADi
     evaluates the steps of a transcription on this many threads.
     """
-    from mjvault.optimize.direct import Outcome, Stage
-
     s, b = job.settings, job.bounds
-    m = model(job.scenario, problem.node_basis(job), b)
+    ctl = Poly6(problem.node_basis(job))
+    m = model(job.scenario, ctl, b)
     dt = m.dt
-    began = time.perf_counter()
-    deadline = began + s.direct_seconds if s.direct_seconds else None
-    left = [s.direct_iterations]
-    stages: list[Stage] = []
-    answers = []  # (key, x, record) of every stage whose answer vaults
-
-    def spent() -> bool:
-        return left[0] <= 0 or (deadline is not None and time.perf_counter() >= deadline)
-
-    def run(name, pb, w0):
-        w, g, rec = _solve(job, pb, w0, min(STAGE_ITERATIONS, left[0]), on_iteration, deadline)
-        left[0] -= rec["iterations"]
-        stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"], rec["height_m"],
-                            rec["feasible"], rec["converged"], (), 0))
-        if rec["released"]:
-            key = (rec["feasible"], rec["height_m"] if rec["feasible"] else -rec["max_violation"])
-            answers.append((key, -len(answers), w[:21].copy(), rec))
-        return w, g, rec
-
-    def outcome(message=None):
-        wall = time.perf_counter() - began
-        used = s.direct_iterations - left[0]
-        if not answers:
-            return Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
-                           message or "no stage ended in a vault", used, wall, tuple(stages))
-        _, _, x, rec = max(answers, key=lambda a: a[:2])
-        return Outcome(x, rec["height_m"], rec["transcription_height_m"], rec["feasible"],
-                       rec["max_violation"], rec["defect"], rec["converged"], rec["status"],
-                       used, wall, tuple(stages))
-
+    run = _Solves(job, m, on_iteration)
     try:
         x = np.asarray(x0, dtype=float)
-        _, _, tb, T, _ = vault_times(job, x)
+        _, _, tb, T, _ = vault_times(job, ctl.controls(x))
         hands = [s.direct_relax_hand_Nm] if s.direct_relax_hand_Nm else []
         if s.direct_tighten == "two-phase" or not hands:
             hands.append(b.hand_torque_release_Nm)
         for hand in hands:
-            if spent():
-                return outcome()
+            if run.spent():
+                return run.outcome()
             pb = TwoPhase(m, max(PHASE_MIN_STEPS, round(tb / dt)),
                           max(PHASE_MIN_STEPS, round((T - tb) / dt)), hand, threads)
-            w, _, rec = run(f"two-phase, hand to {hand:g} N m", pb, pb.guess(x, tb, T))
+            w, _, rec = run.run(f"two-phase, hand to {hand:g} N m", pb, pb.guess(x, tb, T))
             if rec["released"]:
                 x = w[:21]
                 tb, T = pb.times(w)
-        n, _, _, T, chord = vault_times(job, x)
-        for branch in bend_rows(chord, BRANCH_M):
-            xb, Tb, nb, ib = x, T, n, branch
-            for _ in range(GRID_ROUNDS):
-                if spent() or not 2 <= ib <= nb - 1:
-                    break
-                pb = Grid(m, nb, ib, threads)
-                w, g, rec = run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
-                                pb.guess(xb, Tb))
-                if not rec["released"]:
-                    break
-                xb, Tb = w[:21], float(w[21])
-                n_next, touching = pb.moves(w, g)
-                ib_next = vault_times(job, xb)[1] if touching else ib
-                if (n_next, ib_next) == (nb, ib):
-                    break
-                nb, ib = n_next, ib_next
+        run.grid(x, threads)
     except ValueError as exc:  # the start does not vault
-        return outcome(str(exc))
-    return outcome()
+        return run.outcome(str(exc))
+    return run.outcome()
+
+
+def free_space(job, release_time_s: float, step_s: float = free.STEP_S) -> free.FreeSpace:
+    """Free controls with knots every step_s (a whole number of the job's steps) up to
+    beyond the latest release a grid round can move to from release_time_s."""
+    dt = job.scenario.timestep_s
+    if abs(step_s / dt - round(step_s / dt)) > 1e-9 or round(step_s / dt) < 1:
+        raise ValueError(f"the knot spacing {step_s} s is not a whole number of steps "
+                         f"of {dt} s")
+    latest = release_time_s + (GRID_ROUNDS + 1) * dt
+    return free.FreeSpace(knots=math.ceil(latest / step_s - 1e-9) + 2, step_s=step_s,
+                          scales_Nm=problem.node_basis(job).scales_Nm)
+
+
+def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
+               threads: int = 1):
+    """The free-control optimum from a vault's torques (poly6 or free; sampled at the
+    knots every step_s), by grid rounds on the simulator's grid (the answer of
+    `solve_start` is the natural start: free controls contain every poly6 profile, so
+    from there the optimum can only rise). Returns a `direct.Outcome` whose x is the
+    `free.FreeSpace` coordinates, and the space."""
+    r = problem.vault(job.scenario, torques)
+    if not r.pole_released:
+        message = f"the start does not complete a vault ({r.stop_reason})"
+        return _Solves(job, None, on_iteration).outcome(message), None
+    space = free_space(job, r.release_time_s, step_s)
+    m = model(job.scenario, Free(space), job.bounds)
+    run = _Solves(job, m, on_iteration)
+    try:
+        run.grid(space.coordinates(torques), threads)
+    except ValueError as exc:
+        return run.outcome(str(exc)), space
+    return run.outcome(), space
