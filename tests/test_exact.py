@@ -30,6 +30,18 @@ DIFFERENCE_RTOL = 1e-5
 EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_Nm=200.0)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def virtual_machine():
+    """CasADi's virtual machine for the steps (compiling them takes a minute on first
+    use; `test_the_compiled_steps_are_the_virtual_machines` checks the compiled form)."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("MJVAULT_EXACT_COMPILED", "0")
+    exact.model.cache_clear()
+    yield
+    exact.model.cache_clear()
+    mp.undo()
+
+
 @pytest.fixture(scope="module")
 def vault():
     """The example torques' benchmark vault (it lets go of the pole at 0.89 s), its
@@ -55,7 +67,7 @@ def test_the_casadi_vault_is_the_simulators_on_its_grid(vault):
     y = m.y0
     worst = 0.0
     for k in range(50):
-        y = np.array(m.step(y, x, k * m.dt, m.dt)).ravel()
+        y = m.advance(y, x, k * m.dt, m.dt)
         worst = max(worst, float(np.max(np.abs(y - states[k + 1]))))
     assert worst < STATE_ATOL
     assert worst > 0.0  # two implementations, not one compared with itself
@@ -181,6 +193,32 @@ def test_a_spent_budget_returns_the_best_stage_so_far(vault):
     assert o.x is not None and np.isfinite(o.height_m)
     worse = exact.solve_start(few, np.full(21, -2.0))
     assert worse.x is None and "does not complete a vault" in worse.message
+
+
+@pytest.mark.slow
+def test_the_compiled_steps_are_the_virtual_machines(vault, monkeypatch, tmp_path):
+    """The steps compiled to C (`exact._compiled`, into a fresh cache) give the grid
+    transcription's Jacobian and Hessian of the virtual machine's, to rounding."""
+    job, x, _, _ = vault
+    n, ib, _, T, _ = exact.vault_times(job, problem.node_basis(job).to_torques(x))
+    out = []
+    for compiled in ("0", "1"):
+        monkeypatch.setenv("MJVAULT_EXACT_COMPILED", compiled)
+        monkeypatch.setenv("MJVAULT_CACHE_DIR", str(tmp_path))
+        exact.model.cache_clear()
+        m = exact.model(job.scenario, exact.Poly6(problem.node_basis(job)), job.bounds)
+        stage = m.stage("grid")[0]
+        assert (stage.class_name() == "External") == (compiled == "1")
+        pb = exact.Grid(m, n, ib)
+        w = pb.guess(x, T)
+        lam = ca.MX.sym("lam", pb.g.shape[0])
+        l0 = np.random.default_rng(5).normal(size=pb.g.shape[0])
+        J = ca.Function("J", [pb.w], [ca.jacobian(pb.g, pb.w)])(w)
+        H = ca.Function("H", [pb.w, lam], [ca.hessian(pb.f + ca.dot(lam, pb.g), pb.w)[0]])(w, l0)
+        out.append((np.array(J), np.array(H)))
+    exact.model.cache_clear()
+    for a, b in zip(*out):
+        assert np.max(np.abs(a - b)) <= 1e-12 * (1.0 + np.max(np.abs(a)))
 
 
 @pytest.mark.slow

@@ -31,12 +31,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+import pathlib
+import tempfile
 import time
 
 import numpy as np
 
 from mjvault.core.pole import poletable
 from mjvault.core.rk4 import rk4_step
+from mjvault.core.sim import poleforce
 from mjvault.core.vaulter.anthropometry import segments
 from mjvault.core.vaulter.initial import initial_state
 from mjvault.core.vaulter.kinematics import GRAVITY_MPS2
@@ -55,6 +59,17 @@ CONTROL_BOX = 2.0  # node torques over their bounds stay in ±this (the bounds a
 PHASE_MIN_STEPS = 5  # steps of a phase of the two-phase transcription, at least
 RELEASE_MARGIN_M = 1e-6  # the chord stays this far below the release value before it
 TIGHTEN = ("grid", "two-phase")
+# A step's functions as C (`_compiled`): -O1 compiles the ~20 MB CasADi writes (the
+# B-splines' coefficients, once per derivative) in ~30 s; -O2 takes far longer for
+# little. No contraction into fused multiply-adds, as in the simulator's callback.
+COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+COMPILE_TIMEOUT_S = 900.0
+# A grid round after the first starts from the multipliers of the round before (mapped
+# step by step onto its grid, `Grid.warm`), with a small barrier: from the first
+# untuned start this took the rounds after the first from 303 to 123 iterations, to the
+# same answer (docs/notes/direct-method.md).
+WARM_START = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
+              "warm_start_mult_bound_push": 1e-6}
 
 
 def supported(job) -> str | None:
@@ -110,6 +125,26 @@ EXTRAS = ("chord", "chord_rate", "p_chord", "base_t", "tip_t", "hand_z", "should
 IEX = {k: i for i, k in enumerate(EXTRAS)}
 
 
+# The model's numbers, inputs of its functions (so that one compiled function serves
+# every scenario): the vaulter's and the pole's, then the job's limits; the controls add
+# their own (`Poly6.layout`, `Free.layout`).
+GEOMETRY = ("l1", "l2", "l3", "lt", "l5", "leg", "m1", "m2", "m3", "i1", "i2", "i3",
+            "L", "B", "release")
+LIMITS = ("hand", "hand_release", "shoulder_T", "hip_T", "shoulder_P", "hip_P",
+          "shoulder_max", "shoulder_min", "hip_max", "hip_min", "shoulder_max_scale",
+          "shoulder_min_scale", "hip_max_scale", "hip_min_scale")
+
+
+class Params:
+    """Named entries of one vector (numbers, or CasADi symbols)."""
+
+    def __init__(self, layout, vector):
+        offset = 0
+        for name, size in layout:
+            setattr(self, name, vector[offset] if size == 1 else vector[offset:offset + size])
+            offset += size
+
+
 @dataclasses.dataclass(frozen=True)
 class Poly6:
     """The 21 poly6 coefficients through the node basis: a stage sees them all."""
@@ -120,14 +155,19 @@ class Poly6:
     def dim(self) -> int:
         return 21
 
-    def torque(self, xs, t):
+    layout = (("scales", 3), ("vinv", 49))
+
+    def values(self):
+        vinv = np.linalg.inv(np.vander(chebyshev_nodes(self.basis.duration_s), 7))
+        return {"scales": self.basis.scales_Nm, "vinv": vinv.ravel(order="F")}
+
+    def torque(self, xs, t, prm):
         """(T1, T2, T3) at time t of the poly6 through the node-basis point xs."""
         import casadi as ca
 
-        vinv = np.linalg.inv(np.vander(chebyshev_nodes(self.basis.duration_s), 7))
-        powers = ca.vertcat(*[t**k for k in range(6, -1, -1)])
-        return ca.vertcat(*[ca.dot(powers, ca.mtimes(ca.DM(vinv), xs[7 * i:7 * i + 7]
-                                                      * self.basis.scales_Nm[i]))
+        vinv = ca.reshape(prm.vinv, 7, 7)
+        powers = ca.vertcat(*[t**k for k in range(6, -1, -1)]).T
+        return ca.vertcat(*[powers @ vinv @ (xs[7 * i:7 * i + 7] * prm.scales[i])
                             for i in range(3)])
 
     stage_dim = dim
@@ -159,20 +199,24 @@ class Free:
         return self.space.dim
 
     stage_dim = 7  # left knot (3), right knot (3), the left knot's time
+    layout = (("scales", 3), ("knot_step", 1))
 
-    def torque(self, xs, t):
+    def values(self):
+        return {"scales": self.space.scales_Nm, "knot_step": self.space.step_s}
+
+    def torque(self, xs, t, prm):
         import casadi as ca
 
-        frac = (t - xs[6]) / self.space.step_s
-        return ca.vertcat(*[self.space.scales_Nm[j] * (xs[j] + frac * (xs[3 + j] - xs[j]))
+        frac = (t - xs[6]) / prm.knot_step
+        return ca.vertcat(*[prm.scales[j] * (xs[j] + frac * (xs[3 + j] - xs[j]))
                             for j in range(3)])
 
-    def at(self, u, t):
+    def at(self, u, t, prm):
         """The torques at the knot time t (u: all coordinates)."""
         import casadi as ca
 
         i, k = round(t / self.space.step_s), self.space.knots
-        return ca.vertcat(*[self.space.scales_Nm[j] * u[j * k + i] for j in range(3)])
+        return ca.vertcat(*[prm.scales[j] * u[j * k + i] for j in range(3)])
 
     def _knot(self, t0):
         i = math.floor(t0 / self.space.step_s + 1e-9)
@@ -215,15 +259,61 @@ class Model:
         seg = segments(scenario.body_mass_kg, scenario.body_height_m)
         init = initial_state(scenario, seg)
         self.y0 = np.array(list(init.qpos) + list(init.qvel), dtype=float)
-        self.F, self.EX = _functions(scenario, seg)
+        layout = [(n, 1) for n in GEOMETRY + LIMITS] + list(controls.layout)
+        values = _values(scenario, seg, bounds) | controls.values()
+        self.p = np.concatenate([np.ravel(values[n]) for n, _ in layout]).astype(float)
+        self.psym = ca.SX.sym("p", self.p.size)
+        self.sym, self.val = Params(layout, self.psym), Params(layout, self.p)
+        self.F, self.EX = _functions(self.sym, self.psym)
+        self._stages = {}
         y, xs = ca.SX.sym("y", 10), ca.SX.sym("x", controls.stage_dim)
         t0, h = ca.SX.sym("t0"), ca.SX.sym("h")
-        self.step = ca.Function("step", [y, xs, t0, h], [rk4_step(
-            lambda t, yy: self.F(yy, controls.torque(xs, t)), t0, y, h)])
+        self.step = ca.Function("step", [y, xs, t0, h, self.psym], [rk4_step(
+            lambda t, yy: self.F(yy, controls.torque(xs, t, self.sym), self.psym), t0, y, h)])
+
+    def stage(self, kind):
+        """The function of one step of a transcription, and its rows' bounds (lo, hi):
+        the step's defect and the path constraints at its end row, built once.
+
+        "grid": inputs (y_prev, y, controls, t0, h, tb, T, chord at the bend row); the
+        hand bound also narrowed from tb to the release. "two_phase": inputs (y_prev, y,
+        controls, t0, h, tb, T, chord at tb, phase 2 or not, the release hand bound);
+        the hand bound narrowed only in phase 2, the chord at its release value allowed
+        at the last row."""
+        if kind not in self._stages:
+            fn, lo, hi = self._build_stage(kind)
+            self._stages[kind] = (_compiled(fn), lo, hi)
+        return self._stages[kind]
+
+    def _build_stage(self, kind):
+        import casadi as ca
+
+        ctl, P, p = self.controls, self.sym, self.psym
+        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", ctl.stage_dim)
+        t0, h, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb"))
+        t = t0 + h
+        tau = ctl.torque(xs, t, P)
+        defects = [(e, 0, 0) for e in ca.vertsplit(y - self.step(yp, xs, t0, h, p))]
+        if kind == "grid":
+            ex, path = self.path(y, tau, P.hand, symbolic=True)
+            narrowed = P.hand + (t - tbs) / (Ts - tbs) * (P.hand_release - P.hand)
+            rows = defects + path + [
+                (tau[0] / narrowed, -1, 1), (ex[IEX["chord"]] - cbs, 0, np.inf),
+                (ex[IEX["chord"]] - P.release, -np.inf, -RELEASE_MARGIN_M)]
+            inputs = [yp, y, xs, t0, h, tbs, Ts, cbs]
+        else:
+            is2, hr = ca.SX.sym("is2"), ca.SX.sym("hr")
+            ex, path = self.path(y, tau, P.hand + is2 * (t - tbs) / (Ts - tbs) * (hr - P.hand),
+                                 symbolic=True)
+            rows = defects + path + [(ex[IEX["chord"]] - cbs, 0, np.inf),
+                                     (ex[IEX["chord"]] - P.release, -np.inf, 0)]
+            inputs = [yp, y, xs, t0, h, tbs, Ts, cbs, is2, hr]
+        g, lo, hi = _stack(rows)
+        return ca.Function(f"mjv_{kind}", [*inputs, p], [g]), lo, hi
 
     def advance(self, y, u, t0, h):
         """One step of the numeric state y under all coordinates u."""
-        return np.array(self.step(y, self.controls.stage_value(u, t0), t0, h)).ravel()
+        return np.array(self.step(y, self.controls.stage_value(u, t0), t0, h, self.p)).ravel()
 
     @property
     def controls_rows(self) -> int:
@@ -231,22 +321,23 @@ class Model:
         b = self.bounds
         return 3 + (b.shoulder_power_W is not None) + (b.hip_power_W is not None)
 
-    def path(self, y, tau, hand_bound):
+    def path(self, y, tau, hand_bound, *, symbolic=False):
         """The job's path constraints at one row as (expression, lo, hi), the torque and
-        power rows first (their count: `controls_rows`), and the extras there."""
+        power rows first (their count: `controls_rows`), and the extras there; in the
+        model's numbers as symbols (a stage's function) or as values."""
         b = self.bounds
-        ex = self.EX(y, tau)
-        rows = [(tau[0] / hand_bound, -1, 1), (tau[1] / b.shoulder_torque_Nm, -1, 1),
-                (tau[2] / b.hip_torque_Nm, -1, 1)]
+        P, p = (self.sym, self.psym) if symbolic else (self.val, self.p)
+        ex = self.EX(y, tau, p)
+        rows = [(tau[0] / hand_bound, -1, 1), (tau[1] / P.shoulder_T, -1, 1),
+                (tau[2] / P.hip_T, -1, 1)]
         if b.shoulder_power_W is not None:
-            rows.append((tau[1] * y[8] / b.shoulder_power_W, -1, 1))
+            rows.append((tau[1] * y[8] / P.shoulder_P, -1, 1))
         if b.hip_power_W is not None:
-            rows.append((tau[2] * y[9] / b.hip_power_W, -1, 1))
-        sc = constraints._scale
-        rows += [((y[3] - b.shoulder_max_rad) / sc(b.shoulder_max_rad), -np.inf, 0),
-                 ((b.shoulder_min_rad - y[3]) / sc(b.shoulder_min_rad), -np.inf, 0),
-                 ((y[4] - b.hip_max_rad) / sc(b.hip_max_rad), -np.inf, 0),
-                 ((b.hip_min_rad - y[4]) / sc(b.hip_min_rad), -np.inf, 0)]
+            rows.append((tau[2] * y[9] / P.hip_P, -1, 1))
+        rows += [((y[3] - P.shoulder_max) / P.shoulder_max_scale, -np.inf, 0),
+                 ((P.shoulder_min - y[3]) / P.shoulder_min_scale, -np.inf, 0),
+                 ((y[4] - P.hip_max) / P.hip_max_scale, -np.inf, 0),
+                 ((P.hip_min - y[4]) / P.hip_min_scale, -np.inf, 0)]
         rows += [(ex[IEX[k]], 0, np.inf) for k in ("hand_z", "shoulder_z", "hip_z", "feet_z",
                                                    "base_t", "tip_t", "p_chord")]
         return ex, rows
@@ -265,15 +356,36 @@ class Model:
     def extras(self, y):
         import casadi as ca
 
-        return self.EX(y, ca.DM.zeros(3))
+        return self.EX(y, ca.DM.zeros(3), self.p)
 
 
-def _functions(sc, seg):
-    """f(y, τ) → ẏ (TMT, eq. B.16) and the extras at (y, τ), as SX Functions."""
+def _values(sc, seg, b) -> dict:
+    """The numbers of GEOMETRY and LIMITS for a scenario, its segments and bounds (an
+    absent power bound has no rows; its entry is a placeholder)."""
+    sc_ = constraints._scale
+    return {
+        "l1": seg.l1_m, "l2": seg.l2_m, "l3": seg.l3_m, "lt": seg.trunk_length_m,
+        "l5": seg.l5_m, "leg": seg.leg_length_m, "m1": seg.masses_kg[0],
+        "m2": seg.masses_kg[1], "m3": seg.masses_kg[2], "i1": seg.inertias_kgm2[0],
+        "i2": seg.inertias_kgm2[1], "i3": seg.inertias_kgm2[2], "L": sc.pole_length_m,
+        "B": sc.pole_stiffness_Nm2, "release": sc.release_chord_fraction * sc.pole_length_m,
+        "hand": b.hand_torque_Nm, "hand_release": b.hand_torque_release_Nm,
+        "shoulder_T": b.shoulder_torque_Nm, "hip_T": b.hip_torque_Nm,
+        "shoulder_P": b.shoulder_power_W or 1.0, "hip_P": b.hip_power_W or 1.0,
+        "shoulder_max": b.shoulder_max_rad, "shoulder_min": b.shoulder_min_rad,
+        "hip_max": b.hip_max_rad, "hip_min": b.hip_min_rad,
+        "shoulder_max_scale": sc_(b.shoulder_max_rad),
+        "shoulder_min_scale": sc_(b.shoulder_min_rad),
+        "hip_max_scale": sc_(b.hip_max_rad), "hip_min_scale": sc_(b.hip_min_rad)}
+
+
+def _functions(P, p):
+    """f(y, τ, p) → ẏ (TMT, eq. B.16) and the extras at (y, τ, p), as SX Functions of
+    the model's numbers p (named by P)."""
     import casadi as ca
 
     spl = _splines()
-    L, B, G = sc.pole_length_m, sc.pole_stiffness_Nm2, GRAVITY_MPS2
+    L, B, G = P.L, P.B, GRAVITY_MPS2
     y = ca.SX.sym("y", 10)
     tau = ca.SX.sym("tau", 3)
     x, z, phi, th, ps = (y[i] for i in range(5))
@@ -282,7 +394,7 @@ def _functions(sc, seg):
     a3 = a2 - ps
     s1, c1, s2, c2, s3, c3 = (ca.sin(a1), ca.cos(a1), ca.sin(a2), ca.cos(a2), ca.sin(a3),
                               ca.cos(a3))
-    l1, l2, l3, lt, l5 = seg.l1_m, seg.l2_m, seg.l3_m, seg.trunk_length_m, seg.l5_m
+    l1, l2, l3, lt, l5 = P.l1, P.l2, P.l3, P.lt, P.l5
     rows = [
         [1, 0, 0, 0, 0], [0, 1, 0, 0, 0], [0, 0, 1, 0, 0],
         [1, 0, -l2 * c1 - l3 * c2, l3 * c2, 0], [0, 1, l2 * s1 + l3 * s2, -l3 * s2, 0],
@@ -301,9 +413,8 @@ def _functions(sc, seg):
     h = ca.vertcat(0, 0, 0, arm * s1 + l3 * trunk * s2, arm * c1 + l3 * trunk * c2, 0,
                    arm * s1 + lt * trunk * s2 + legs * s3,
                    arm * c1 + lt * trunk * c2 + legs * c3, 0)
-    m1, m2, m3 = seg.masses_kg
-    i1, i2, i3 = seg.inertias_kgm2
-    M = ca.DM([m1, m1, i1, m2, m2, i2, m3, m3, i3])
+    m1, m2, m3 = P.m1, P.m2, P.m3
+    M = ca.vertcat(m1, m1, P.i1, m2, m2, P.i2, m3, m3, P.i3)
     hx, hz = x + l1 * s1, z + l1 * c1
     chord = ca.sqrt(hx * hx + hz * hz)
     ux, uz = hx / chord, hz / chord
@@ -320,18 +431,18 @@ def _functions(sc, seg):
     qacc = ca.solve(T.T @ ca.diag(M) @ T, T.T @ (f - M * h))
     shoulder_z = z - l2 * c1
     hip_z = shoulder_z - lt * c2
-    mt = seg.total_mass_kg
+    mt = m1 + m2 + m3
     rate = T @ v
     extras = ca.vertcat(
         chord, (hx * (v[0] + l1 * c1 * w1) + hz * (v[1] - l1 * s1 * w1)) / chord, p_chord,
         spl["base_tangent"](qn), spl["tip_tangent"](qn), hz, shoulder_z, hip_z,
-        hip_z - seg.leg_length_m * c3,
+        hip_z - P.leg * c3,
         (m1 * x + m2 * (x - l2 * s1 - l3 * s2) + m3 * (x - l2 * s1 - lt * s2 - l5 * s3)) / mt,
         (m1 * z + m2 * (z - l2 * c1 - l3 * c2) + m3 * (z - l2 * c1 - lt * c2 - l5 * c3)) / mt,
         (m1 * rate[0] + m2 * rate[3] + m3 * rate[6]) / mt,
         (m1 * rate[1] + m2 * rate[4] + m3 * rate[7]) / mt)
-    return (ca.Function("f", [y, tau], [ca.vertcat(v, qacc)]),
-            ca.Function("ex", [y, tau], [extras]))
+    return (ca.Function("f", [y, tau, p], [ca.vertcat(v, qacc)]),
+            ca.Function("ex", [y, tau, p], [extras]))
 
 
 @functools.lru_cache(maxsize=4)
@@ -363,16 +474,7 @@ class TwoPhase:
         if not isinstance(m.controls, Poly6):
             raise TypeError("the two-phase transcription is of poly6 controls")
         hand = m.bounds.hand_torque_Nm
-        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", 21)
-        t0, h, tbs, Ts, cbs, is2 = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb", "is2"))
-        t = t0 + h
-        hb = hand + is2 * (t - tbs) / (Ts - tbs) * (hand_release_Nm - hand)
-        ex, path = m.path(y, m.controls.torque(xs, t), hb)
-        rows = [(e, 0, 0) for e in ca.vertsplit(y - m.step(yp, xs, t0, h))] + path
-        rows += [(ex[IEX["chord"]] - cbs, 0, np.inf),
-                 (ex[IEX["chord"]] - m.release, -np.inf, 0)]
-        g, lo, hi = _stack(rows)
-        stage = ca.Function("stage2", [yp, y, xs, t0, h, tbs, Ts, cbs, is2], [g])
+        stage, lo, hi = m.stage("two_phase")
 
         N = n1 + n2
         xn, tb, T, Ys = ca.MX.sym("x", 21), ca.MX.sym("tb"), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
@@ -384,12 +486,13 @@ class TwoPhase:
         ex_b = m.extras(Ys[:, n1 - 1])
         out = _map(stage, N, threads)(yprev, Ys, ca.repmat(xn, 1, N), t0s, hs, tb, T,
                                       ex_b[IEX["chord"]],
-                                      ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T)
+                                      ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T,
+                                      hand_release_Nm, ca.DM(m.p))
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.BEND, n1 - 1] = -np.inf  # the bend row against itself
         HI[k + self.BELOW_RELEASE, N - 1] = np.inf  # the release row: a terminal equality
-        _, path0 = m.path(ca.DM(m.y0), m.controls.at(xn, 0.0), hand)
+        _, path0 = m.path(ca.DM(m.y0), m.controls.at(xn, 0.0, m.val), hand)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         g, lbg, ubg = _stack(path0[:m.controls_rows] + [(ex_b[IEX["chord_rate"]], 0, 0)] + term
                              + [(T - tb, 0.1, np.inf)])
@@ -406,7 +509,7 @@ class TwoPhase:
         for k in range(self.n1 + self.n2):
             t0, h = (k * tb / self.n1, tb / self.n1) if k < self.n1 else \
                 (tb + (k - self.n1) * (T - tb) / self.n2, (T - tb) / self.n2)
-            y = np.array(self.m.step(y, xnodes, t0, h)).ravel()
+            y = self.m.advance(y, xnodes, t0, h)
             ys.append(y)
         return np.concatenate([xnodes, [tb, T], np.ravel(ys)])
 
@@ -426,18 +529,7 @@ class Grid:
 
         b, dt, ctl = m.bounds, m.dt, m.controls
         nc = self.nc = ctl.dim
-        yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", ctl.stage_dim)
-        t0, h, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb"))
-        t = t0 + h
-        tau = ctl.torque(xs, t)
-        ex, path = m.path(y, tau, b.hand_torque_Nm)
-        narrowed = b.hand_torque_Nm + (t - tbs) / (Ts - tbs) * (
-            b.hand_torque_release_Nm - b.hand_torque_Nm)
-        rows = [(e, 0, 0) for e in ca.vertsplit(y - m.step(yp, xs, t0, h))] + path
-        rows += [(tau[0] / narrowed, -1, 1), (ex[IEX["chord"]] - cbs, 0, np.inf),
-                 (ex[IEX["chord"]] - m.release, -np.inf, -RELEASE_MARGIN_M)]
-        g, lo, hi = _stack(rows)
-        stage = ca.Function("stage", [yp, y, xs, t0, h, tbs, Ts, cbs], [g])
+        stage, lo, hi = m.stage("grid")
 
         N = n + 1
         xn, T, Ys = ca.MX.sym("x", nc), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
@@ -454,13 +546,13 @@ class Grid:
         tb = ib * dt - bb / (2 * a)
         t0s = np.arange(N) * dt
         out = _map(stage, N, threads)(yprev, Ys, ctl.stage_columns(xn, t0s), ca.DM(t0s).T,
-                                      hs, tb, T, c1)
+                                      hs, tb, T, c1, ca.DM(m.p))
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.NARROWED, :ib - 1], HI[k + self.NARROWED, :ib - 1] = -np.inf, np.inf
         LO[k + self.BEND, ib - 1] = -np.inf
         HI[k + self.BELOW_RELEASE, N - 1] = np.inf
-        _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0), b.hand_torque_Nm)
+        _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0, m.val), b.hand_torque_Nm)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         g, lbg, ubg = _stack(path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)])
         self.g = ca.vertcat(ca.vec(out), g)
@@ -480,6 +572,21 @@ class Grid:
             ys.append(y)
         return np.concatenate([u, [T], np.ravel(ys)])
 
+    def warm(self, before, rec):
+        """The multipliers of the answer `rec` of the round `before` (a Grid of the same
+        model) on this grid: step j's rows from step j there, the release step's from
+        the release step, a step more repeating the one before the release, the rows
+        after the steps as they were; the states' bounds have none."""
+        lg, lx = rec["lam_g"], rec["lam_x"]
+        old = lg[:before.N * before.k].reshape(before.N, before.k)
+        N = self.N
+        if N <= before.N:
+            steps = np.r_[old[:N - 1], old[-1:]]
+        else:
+            steps = np.r_[old[:-1], np.repeat(old[-2:-1], N - before.N, axis=0), old[-1:]]
+        return (np.r_[steps.ravel(), lg[before.N * before.k:]],
+                np.r_[lx[:self.nc + 1], np.zeros(10 * N)])
+
     def split(self, w):
         """(control coordinates, release time) of a point."""
         return w[:self.nc], float(w[self.nc])
@@ -492,6 +599,28 @@ class Grid:
         bend = g[:self.k * (self.n + 1)].reshape(self.n + 1, self.k)[:, self.k + self.BEND]
         touching = bool(min(bend[self.ib - 2], bend[self.ib]) < 1e-7)
         return n, touching
+
+
+def _compiled(fn):
+    """fn as C: fn and its first forward, first reverse and forward-over-reverse
+    derivatives (what IPOPT's Jacobian and exact Hessian ask of a step) generated by
+    CasADi, compiled once per machine into the simulator's cache and loaded as a CasADi
+    external; fn itself (CasADi's virtual machine, the same operations) where no
+    compiler is found, or with `MJVAULT_COMPILED=0` or `MJVAULT_EXACT_COMPILED=0` (the
+    latter leaves the simulator's callback compiled). The model's numbers are inputs,
+    so one library serves every scenario."""
+    import casadi as ca
+
+    if os.environ.get("MJVAULT_EXACT_COMPILED", "1") == "0":
+        return fn
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        for f in (fn, fn.forward(1), fn.reverse(1), fn.reverse(1).forward(1)):
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        path = poleforce.compiled_path(pathlib.Path(tmp) / f"{fn.name()}.c",
+                                       flags=COMPILE_FLAGS, timeout_s=COMPILE_TIMEOUT_S)
+    return fn if path is None else ca.external(fn.name(), str(path))
 
 
 def _map(stage, n, threads):
@@ -541,8 +670,9 @@ def _ticker(nx, ng, on_iteration, deadline):
     return Tick()
 
 
-def _solve(job, pb, w0, max_iter, on_iteration, deadline):
-    """IPOPT on a transcription from w0; its answer simulated again and scored. A trial
+def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
+    """IPOPT on a transcription from w0 (warm: its multipliers (lam_g, lam_x) from the
+    round before, for a warm start); its answer simulated again and scored. A trial
     point where a function is not a number (the pole table's domain left) makes IPOPT
     cut its step, as it is built to: CasADi's warning for it is not shown."""
     import casadi as ca
@@ -551,10 +681,14 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline):
     opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
             "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
             "ipopt.sb": "yes", "show_eval_warnings": False}
+    args = {"x0": w0, "lbx": pb.lbw, "ubx": pb.ubw, "lbg": pb.lbg, "ubg": pb.ubg}
+    if warm is not None:
+        args["lam_g0"], args["lam_x0"] = warm
+        opts.update({f"ipopt.{k}": v for k, v in WARM_START.items()})
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
     opts["iteration_callback"] = tick
     solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)
-    sol = solver(x0=w0, lbx=pb.lbw, ubx=pb.ubw, lbg=pb.lbg, ubg=pb.ubg)
+    sol = solver(**args)
     w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
     stats = solver.stats()
     nc = pb.m.controls.dim
@@ -566,7 +700,8 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline):
                   "transcription_height_m": float(-sol["f"]), "height_m": ev.height_m,
                   "feasible": ev.feasible, "max_violation": ev.max_violation,
                   "released": vault.pole_released, "release_time_s": vault.release_time_s,
-                  "defect": defect}
+                  "defect": defect, "lam_g": np.array(sol["lam_g"]).ravel(),
+                  "lam_x": np.array(sol["lam_x"]).ravel()}
 
 
 def vault_times(job, controls):
@@ -611,11 +746,11 @@ class _Solves:
         return self.left <= 0 or (self.deadline is not None
                                   and time.perf_counter() >= self.deadline)
 
-    def run(self, name, pb, w0):
+    def run(self, name, pb, w0, warm=None):
         from mjvault.optimize.direct import Stage
 
         w, g, rec = _solve(self.job, pb, w0, min(STAGE_ITERATIONS, self.left),
-                           self.on_iteration, self.deadline)
+                           self.on_iteration, self.deadline, warm)
         self.left -= rec["iterations"]
         self.stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"],
                                  rec["height_m"], rec["feasible"], rec["converged"], (), 0))
@@ -631,14 +766,17 @@ class _Solves:
         n, _, _, T, chord = vault_times(job, m.controls.controls(u))
         for branch in bend_rows(chord, BRANCH_M):
             ub, Tb, nb, ib = u, T, n, branch
+            before = None  # the round before and its record
             for _ in range(GRID_ROUNDS):
                 if self.spent() or not 2 <= ib <= nb - 1:
                     break
                 pb = Grid(m, nb, ib, threads)
+                warm = None if before is None else pb.warm(*before)
                 w, g, rec = self.run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
-                                     pb.guess(ub, Tb))
+                                     pb.guess(ub, Tb), warm)
                 if not rec["released"]:
                     break
+                before = (pb, rec)
                 ub, Tb = pb.split(w)
                 n_next, touching = pb.moves(w, g)
                 ib_next = vault_times(job, m.controls.controls(ub))[1] if touching else ib

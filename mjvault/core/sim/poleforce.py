@@ -91,15 +91,15 @@ def _cache_dir() -> pathlib.Path:
     return pathlib.Path(base) / "mjvault"
 
 
-def _command() -> list[str]:
+def _command(flags=FLAGS) -> list[str]:
     include = pathlib.Path(mujoco.__file__).parent / "include"
-    return [*shlex.split(os.environ.get("CC", "cc")), *FLAGS, f"-I{include}"]
+    return [*shlex.split(os.environ.get("CC", "cc")), *flags, f"-I{include}"]
 
 
-def _compile(source_path: pathlib.Path) -> pathlib.Path:
+def _compile(source_path: pathlib.Path, flags=FLAGS, timeout_s: float = 120.0) -> pathlib.Path:
     """The compiled library's path, compiling it first if needed (raises on failure)."""
     source = source_path.read_bytes()
-    command = _command()
+    command = _command(flags)
     # A cache shared between machines (a network home) may serve other architectures.
     key = hashlib.sha256(
         source + "\0".join(command).encode() + mujoco.__version__.encode()
@@ -114,7 +114,7 @@ def _compile(source_path: pathlib.Path) -> pathlib.Path:
     os.close(fd)
     try:
         subprocess.run([*command, str(source_path), "-o", partial, "-lm"], check=True,
-                       capture_output=True, timeout=120)
+                       capture_output=True, timeout=timeout_s)
         os.replace(partial, target)
     finally:
         if os.path.exists(partial):
@@ -125,6 +125,18 @@ def _compile(source_path: pathlib.Path) -> pathlib.Path:
 def enabled() -> bool:
     """False where `MJVAULT_COMPILED=0` asks for the Python callbacks."""
     return os.environ.get("MJVAULT_COMPILED", "1") != "0"
+
+
+def compiled_path(source_path, *, flags=FLAGS, timeout_s: float = 120.0) -> pathlib.Path | None:
+    """The C file compiled with these flags (once per machine, in the cache shared with
+    the callback's library), or None where it cannot be (no compiler, a failure, or
+    `MJVAULT_COMPILED=0`)."""
+    if not enabled():
+        return None
+    try:
+        return _compile(pathlib.Path(source_path), tuple(flags), timeout_s)
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 @functools.cache
