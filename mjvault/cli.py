@@ -737,9 +737,11 @@ def _run_plot(args) -> int:
 
 
 def _load_torques(path, actuators: str = "torque"):
-    """TORQUES.json as `Poly6Torques`, refused if its units are not the controls of a
+    """TORQUES.json as `Poly6Torques` (or, of basis "free", as `free.NodeTorques`: an
+    optimisation's free controls), refused if its units are not the controls of a
     vaulter with these actuators (torques, or a muscle vaulter's activations)."""
     from mjvault.core.controls import Poly6Torques, TorquesError, actuators_of
+    from mjvault.optimize.free import NodeTorques
 
     try:
         with open(path, encoding="utf-8") as fh:
@@ -753,7 +755,10 @@ def _load_torques(path, actuators: str = "torque"):
     except json.JSONDecodeError as exc:
         raise UsageError(f"{path}: not valid JSON: {exc}") from None
     try:
-        torques = Poly6Torques.from_json_dict(data)
+        if isinstance(data, dict) and data.get("basis") == "free":
+            torques = NodeTorques.from_json_dict(data)
+        else:
+            torques = Poly6Torques.from_json_dict(data)
         kind = actuators_of(data)
     except TorquesError as exc:
         raise UsageError(f"{path}: {exc}") from None

@@ -232,3 +232,69 @@ def test_a_benchmark_search_start_reaches_the_one_optimum():
     assert o.feasible and o.max_violation <= constraints.FEASIBILITY_TOL
     assert o.height_m == pytest.approx(9.1092360, abs=1e-6)
     assert abs(o.height_m - o.transcription_height_m) < VALUE_ATOL
+
+
+def test_free_torques_files_round_trip_and_are_refused_by_field():
+    from mjvault.core.controls import TorquesError
+    from mjvault.optimize.free import NodeTorques
+
+    nodes = NodeTorques(0.05, (1.0, -2.0, 3.0), (0.0, 4.0, 0.0), (5.0, 0.0, -6.0))
+    assert NodeTorques.from_json_dict(nodes.to_json_dict()) == nodes
+    assert nodes.largest_torques_Nm(0.05) == (2.0, 4.0, 5.0)
+    assert nodes.largest_torques_Nm(1.0) == (3.0, 4.0, 6.0)
+    bad = nodes.to_json_dict()
+    bad["knots"]["hip"] = [1.0, 2.0]
+    with pytest.raises(TorquesError, match="knots.hip"):
+        NodeTorques.from_json_dict(bad)
+    with pytest.raises(TorquesError, match="step_s"):
+        NodeTorques.from_json_dict({**nodes.to_json_dict(), "step_s": -1})
+
+
+def test_free_controls_are_a_setting_of_the_exact_direct_method(tmp_path):
+    with pytest.raises(ConfigError, match='optimizer.controls: "free" needs method = "direct"'):
+        Settings(controls="free")
+    path = tmp_path / "job.toml"
+    path.write_text('[scenario]\nbase = "benchmark"\n\n[optimizer]\nmethod = "direct"\n'
+                    'direct_derivatives = "exact"\ncontrols = "free"\nfree_step_s = 0.015\n',
+                    encoding="utf-8")
+    with pytest.raises(ConfigError, match="optimizer.free_step_s: must be a whole number"):
+        load_job(path)
+    assert "controls" not in Job().identity_dict()["optimizer"]
+
+
+@pytest.mark.slow
+def test_a_free_controls_job_writes_torques_that_simulate_reproduces(tmp_path):
+    """controls = "free": after the direct phase the free solve starts from the poly6
+    vault (a search start's, 5.29 m, CMA-ES kept near it); result.json carries both heights, torques.json the free knots where they
+    are feasible, and `mjvault simulate` reproduces the height from that file."""
+    from mjvault import cli
+    from mjvault.optimize.search import optimize
+
+    x0 = np.array(json.loads(STARTS.read_text())["seed61-0"])
+    job_file = tmp_path / "job.toml"
+    job_file.write_text(
+        '[scenario]\nbase = "benchmark"\n\n[optimizer]\nworkers = 1\npopsize = 4\n'
+        'restarts = 0\nseed_evaluations = 8\nscreen_evaluations = 8\nevaluations = 0\n'
+        'sigma0 = 0.001\nmethod = "direct"\ndirect_derivatives = "exact"\ndirect_from = "search"\n'
+        'direct_starts = 1\ndirect_iterations = 60\ncontrols = "free"\n', encoding="utf-8")
+    job = load_job(job_file)
+    start = problem.node_basis(job).to_torques(x0)
+    result = optimize(job, initial_torques=start)
+    outcome, _, poly6_height = result.free
+    assert poly6_height >= problem.vault(BENCHMARK, start).height_m - 1e-9
+    assert outcome.feasible and outcome.height_m > poly6_height
+    assert result.height_m == pytest.approx(outcome.height_m, abs=1e-12)
+    from mjvault.io import rundir
+
+    run = tmp_path / "run"
+    run.mkdir()
+    rundir.write_optimization(run, job=job, result=result)
+    record = json.loads((run / "result.json").read_text())
+    assert record["free"]["chosen"] and record["torques"]["basis"] == "free"
+    assert record["free"]["gap_m"] == pytest.approx(outcome.height_m - poly6_height)
+    again = tmp_path / "again"
+    assert cli.main(["simulate", str(job_file), "--torques", str(run / "torques.json"),
+                     "--out", str(again)]) == 0
+    height = json.loads((again / "result.json").read_text())["height_m"]
+    assert abs(height - record["height_m"]) < 1e-6
+

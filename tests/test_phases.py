@@ -10,7 +10,7 @@ from mjvault.optimize.job import Settings
 from mjvault.optimize.phases import Ended, Phase, RunChoice, Transition, next_phase
 
 SETTINGS = Settings(starts=2, restarts=2)
-SEED, SCREEN, CMAES, SLSQP, DIRECT, DONE = Phase
+SEED, SCREEN, CMAES, SLSQP, DIRECT, FREE, DONE = Phase
 NEW, CURRENT, EXTENDED, BEST, RELAXED, FAILED = (
     RunChoice.NEW, RunChoice.CURRENT, RunChoice.EXTENDED, RunChoice.BEST_SCREEN,
     RunChoice.RELAXED, RunChoice.FAILED)
@@ -84,6 +84,17 @@ DIRECT_TABLE = {
 }
 
 
+# With controls = "free" the direct solves are followed by the free solve.
+FREE_SETTINGS = Settings(starts=2, restarts=2, method="direct", direct_derivatives="exact",
+                         controls="free")
+FREE_TABLE = {
+    "free controls: the direct solves, then the free solve": (
+        Ended(DIRECT, starts_done=2, feasible=True), Transition(FREE, CURRENT)),
+    "free solve: done": (
+        Ended(FREE, starts_done=2, feasible=True), Transition(DONE, CURRENT)),
+}
+
+
 @pytest.mark.parametrize("ended, expected", TABLE.values(), ids=TABLE.keys())
 def test_transition(ended, expected):
     assert next_phase(ended, SETTINGS) == expected
@@ -94,8 +105,13 @@ def test_transition_of_the_direct_method(ended, expected):
     assert next_phase(ended, DIRECT_SETTINGS) == expected
 
 
+@pytest.mark.parametrize("ended, expected", FREE_TABLE.values(), ids=FREE_TABLE.keys())
+def test_transition_with_free_controls(ended, expected):
+    assert next_phase(ended, FREE_SETTINGS) == expected
+
+
 def test_the_table_reaches_every_phase_and_every_run():
-    rows = list(TABLE.values()) + list(DIRECT_TABLE.values())
+    rows = list(TABLE.values()) + list(DIRECT_TABLE.values()) + list(FREE_TABLE.values())
     outcomes = [t for _, t in rows]
     assert {t.phase for t in outcomes} == set(Phase)
     assert {t.run for t in outcomes} == set(RunChoice)

@@ -358,6 +358,17 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
         # The levels those solves converged to and how likely another start finds a
         # new one (mjvault.optimize.levels; expected_optima null while undefined).
         record["levels"] = result.levels.as_dict()
+    if getattr(result, "free", ()):
+        # controls = "free": the free solve from the poly6 optimum, and the gap.
+        outcome, space, poly6_height = result.free
+        record["free"] = {
+            "height_m": outcome.height_m, "feasible": outcome.feasible,
+            "max_violation": outcome.max_violation, "converged": outcome.success,
+            "message": outcome.message, "iterations": outcome.iterations,
+            "wall_s": outcome.wall_s, "knots": space.knots, "step_s": space.step_s,
+            "poly6_height_m": poly6_height, "gap_m": outcome.height_m - poly6_height,
+            "chosen": bool(outcome.feasible),
+            "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}
     if getattr(result, "searches", ()):
         # Each independent search (optimizer.searches > 1): its seed and own result;
         # the checkpoint of search k + 1 is in search-<k + 1>/ (the first's here).

@@ -22,7 +22,7 @@ import pathlib
 
 import numpy as np
 
-from mjvault.core.controls import JOINTS, Poly6Torques
+from mjvault.core.controls import JOINTS, Poly6Torques, TorquesError
 from mjvault.core.sim import poleforce
 
 KNOTS = 64  # MJV_FREE_KNOTS in free.c: at most this many knots per joint
@@ -61,9 +61,48 @@ class NodeTorques:
     def as_vector(self) -> np.ndarray:
         return np.array(self.hand + self.shoulder + self.hip)
 
-    def to_json_dict(self) -> dict:
+    def to_json_dict(self, actuators: str = "torque") -> dict:
+        """The TORQUES.json structure of free controls (joint torques only)."""
+        if actuators != "torque":
+            raise ValueError("free controls are joint torques (actuators = \"torque\")")
         return {"basis": "free", "step_s": self.step_s,
                 "knots": {j: list(getattr(self, j)) for j in JOINTS}}
+
+    @classmethod
+    def from_json_dict(cls, data) -> NodeTorques:
+        """Parse a TORQUES.json of basis "free"; errors name the offending field."""
+        if not isinstance(data, dict):
+            raise TorquesError("torques", "must be a JSON object")
+        unknown = set(data) - {"basis", "step_s", "knots"}
+        if unknown:
+            raise TorquesError(min(unknown), "unknown key")
+        if data.get("basis") != "free":
+            raise TorquesError("basis", f"must be \"free\", got {data.get('basis')!r}")
+        step = data.get("step_s")
+        if isinstance(step, bool) or not isinstance(step, (int, float)) or not (
+                math.isfinite(step) and step > 0):
+            raise TorquesError("step_s", f"must be a positive number, got {step!r}")
+        knots = data.get("knots")
+        if not isinstance(knots, dict):
+            raise TorquesError("knots", "must be an object with hand, shoulder, hip")
+        unknown = set(knots) - set(JOINTS)
+        if unknown:
+            raise TorquesError(f"knots.{min(unknown)}", "unknown joint")
+        for j in JOINTS:
+            values = knots.get(j)
+            if not isinstance(values, list) or len(values) < 2 or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                    for v in values):
+                raise TorquesError(f"knots.{j}", "must be a list of at least 2 finite numbers")
+            if len(values) != len(knots[JOINTS[0]]):
+                raise TorquesError(f"knots.{j}", "must have as many knots as knots.hand")
+        return cls(float(step), *(tuple(float(v) for v in knots[j]) for j in JOINTS))
+
+    def largest_torques_Nm(self, duration_s: float) -> tuple[float, float, float]:
+        """max |T(t)| of each joint over 0 ≤ t ≤ duration_s, N m (piecewise linear: the
+        largest knot value up to the first knot at or past duration_s)."""
+        last = min(self.knots, math.ceil(duration_s / self.step_s - 1e-9) + 1)
+        return tuple(max(abs(v) for v in getattr(self, j)[:max(last, 1)]) for j in JOINTS)
 
     def compiled(self) -> poleforce.CompiledControls | None:
         """The compiled form of `torques` (free.c), or None (then Python runs it)."""

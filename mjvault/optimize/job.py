@@ -36,6 +36,7 @@ DIRECT_SOLVERS = ("slsqp", "ipopt")
 DIRECT_FROM = ("polish", "search")
 DIRECT_DERIVATIVES = ("differences", "exact")
 DIRECT_TIGHTEN = ("grid", "two-phase")
+CONTROLS = ("poly6", "free")
 # Off by default in a muscle job (scenario.actuators = "muscle"), unless its file sets them.
 MUSCLE_FREE_BOUNDS = ("shoulder_torque_Nm", "hip_torque_Nm", "shoulder_power_W", "hip_power_W")
 
@@ -98,6 +99,14 @@ class Settings:
     # simulator's grid; "two-phase", first in the two-phase transcription (cheaper,
     # and measured lower: docs/notes/direct-method.md).
     direct_tighten: str = "grid"
+    # The result's control space: "poly6", the thesis' 21 coefficients; "free", torques
+    # piecewise linear between knots every free_step_s (a whole number of steps), solved
+    # after the direct phase from its poly6 optimum (mjvault.optimize.exact.solve_free;
+    # needs method = "direct" with direct_derivatives = "exact"). Free controls contain
+    # the poly6 profiles, so their optimum bounds poly6's from above; result.json gives
+    # both and the gap (`free`).
+    controls: str = "poly6"
+    free_step_s: float = 0.05
 
     @property
     def direct_from_search(self) -> bool:
@@ -125,7 +134,7 @@ class Settings:
                               f"must be one of {', '.join(DIRECT_FROM)}, "
                               f"got {self.direct_from!r}")
         for name, allowed in (("direct_derivatives", DIRECT_DERIVATIVES),
-                              ("direct_tighten", DIRECT_TIGHTEN)):
+                              ("direct_tighten", DIRECT_TIGHTEN), ("controls", CONTROLS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"optimizer.{name}", f"must be one of {', '.join(allowed)}, "
                                   f"got {getattr(self, name)!r}")
@@ -135,7 +144,7 @@ class Settings:
                               '(pip install "mjvault[ipopt]", or casadi itself)')
         for f in dataclasses.fields(self):
             if f.name in ("method", "direct_solver", "direct_from", "direct_derivatives",
-                          "direct_tighten"):
+                          "direct_tighten", "controls"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -160,7 +169,11 @@ class Settings:
         if self.direct_seconds < 0:
             raise ConfigError("optimizer.direct_seconds",
                               f"must be zero (no limit) or more, got {self.direct_seconds}")
-        for name in ("seed_sigma0", "sigma0", "basis_duration_s", "penalty_m"):
+        if self.controls == "free" and not (self.method == "direct"
+                                            and self.direct_derivatives == "exact"):
+            raise ConfigError("optimizer.controls", '"free" needs method = "direct" with '
+                              'direct_derivatives = "exact"')
+        for name in ("seed_sigma0", "sigma0", "basis_duration_s", "penalty_m", "free_step_s"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"optimizer.{name}", f"must be positive, got {getattr(self, name)}")
 
@@ -207,6 +220,9 @@ class Job:
         if self.settings.direct_derivatives == "differences":
             d["optimizer"].pop("direct_derivatives")  # (added after searches)
             d["optimizer"].pop("direct_tighten")
+        if self.settings.controls == "poly6":
+            d["optimizer"].pop("controls")  # (added after direct_derivatives)
+            d["optimizer"].pop("free_step_s")
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:
@@ -260,6 +276,11 @@ def load_job(path) -> Job:
         if why is not None:
             raise ConfigError("optimizer.direct_derivatives",
                               f'"exact" {why}; use "differences" for this job', path=path)
+    steps = settings.free_step_s / scenario.timestep_s
+    if settings.controls == "free" and abs(steps - round(steps)) > 1e-9:
+        raise ConfigError("optimizer.free_step_s",
+                          f"must be a whole number of steps of scenario.timestep_s "
+                          f"({scenario.timestep_s:g} s), got {settings.free_step_s:g}", path=path)
     return Job(scenario, settings, bounds)
 
 

@@ -9,7 +9,8 @@
                                  polish of the first run that failed
     SCREEN of a further seed ─→ CMAES (it kept its vault) | SEED (it lost it) | SLSQP
                                  (it lost it and none is left: the first failed run)
-    SLSQP → DONE, or → DIRECT → DONE with method = "direct"
+    SLSQP → DONE, or → DIRECT → DONE with method = "direct" (→ FREE → DONE with
+                                 controls = "free")
 
 `next_phase(ended, settings)` says, when a phase has ended, which phase comes next and
 which CMA-ES run it works on. It reads only the facts in `Ended` (taken from the search
@@ -32,6 +33,7 @@ class Phase(enum.StrEnum):
     CMAES = "cmaes"  # the best screened run continues
     SLSQP = "slsqp"  # the polish, then the choice of the result
     DIRECT = "direct"  # direct multiple shooting from the polish's best results
+    FREE = "free"  # free controls from the direct phase's poly6 optimum
     DONE = "done"
 
 
@@ -102,6 +104,8 @@ def next_phase(ended: Ended, settings: Settings) -> Transition:
             return Transition(Phase.SLSQP, RunChoice.FAILED, remember_failed=first)
         case Phase.SLSQP if settings.method == "direct":
             return Transition(Phase.DIRECT, RunChoice.CURRENT)
-        case Phase.SLSQP | Phase.DIRECT:
+        case Phase.DIRECT if settings.controls == "free":
+            return Transition(Phase.FREE, RunChoice.CURRENT)
+        case Phase.SLSQP | Phase.DIRECT | Phase.FREE:
             return Transition(Phase.DONE, RunChoice.CURRENT)
     raise ValueError(f"no phase follows {ended.phase!r}")

@@ -59,7 +59,17 @@ import threadpoolctl
 
 from mjvault.core.controls import Poly6Torques
 from mjvault.core.result import VaultResult
-from mjvault.optimize import checkpoint, cmaes, direct, history, levels, polish, problem, slsqp
+from mjvault.optimize import (
+    checkpoint,
+    cmaes,
+    direct,
+    free,
+    history,
+    levels,
+    polish,
+    problem,
+    slsqp,
+)
 from mjvault.optimize.history import HistoryRow
 from mjvault.optimize.job import Job
 from mjvault.optimize.phases import Ended, Phase, RunChoice, Transition, next_phase
@@ -89,13 +99,16 @@ DIRECT_ITERATION_VAULTS = 50
 # the budget), and grows with the iterations where a start needs more.
 EXACT_ITERATION_VAULTS = 200
 EXACT_PLAN_ITERATIONS = 600
+# The free solve after the direct phase (controls = "free"): its grid rounds from the
+# poly6 optimum, planned at this many iterations.
+FREE_PLAN_ITERATIONS = 200
 
 
 @dataclasses.dataclass(frozen=True)
 class OptimizeResult:
     """The optimum: its torques, score, vault and step check, and how it was found."""
 
-    torques: Poly6Torques
+    torques: Poly6Torques | free.NodeTorques  # free with controls = "free" (`free`)
     height_m: float
     feasible: bool
     max_violation: float
@@ -113,6 +126,9 @@ class OptimizeResult:
     direct: tuple[direct.Outcome, ...] = dataclasses.field(default=(), repr=False, compare=False)
     # With `searches` > 1: each search's own result, in order (`SearchSummary`).
     searches: tuple = dataclasses.field(default=(), repr=False, compare=False)
+    # With controls = "free": (outcome, free.FreeSpace, the poly6 optimum's height) of
+    # the free solve; the result is its answer where that is feasible.
+    free: tuple = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
     def levels(self) -> levels.Levels:
@@ -157,7 +173,12 @@ def planned_evaluations(job: Job) -> int:
     in vaults (`DIRECT_ITERATION_VAULTS`; a solve can stop sooner)."""
     s = job.settings
     return (s.starts * (s.seed_evaluations + s.screen_evaluations) + s.evaluations
-            + _polish_budget(s) + _direct_budget(s))
+            + _polish_budget(s) + _direct_budget(s) + _free_budget(s))
+
+
+def _free_budget(s) -> int:
+    """The free solve's plan, in vaults (0 without controls = "free")."""
+    return FREE_PLAN_ITERATIONS * EXACT_ITERATION_VAULTS if s.controls == "free" else 0
 
 
 def _polish_budget(s) -> int:
@@ -422,6 +443,9 @@ class _Search:
         if st.phase is Phase.DIRECT:
             self.run_direct()
             return
+        if st.phase is Phase.FREE:
+            self.run_free()
+            return
         self.run_cmaes()
         if st.phase is Phase.SEED:
             st.seed_torques = self.fit_seed()
@@ -525,9 +549,11 @@ class _Search:
     def left_after(self, phase: str) -> int:
         """The polish and direct budgets still ahead of `phase` (at least)."""
         s = self.job.settings
-        if phase == Phase.DIRECT.value:
+        if phase == Phase.FREE.value:
             return 0
-        direct = _direct_budget(s)
+        if phase == Phase.DIRECT.value:
+            return _free_budget(s)
+        direct = _direct_budget(s) + _free_budget(s)
         return direct if phase == Phase.SLSQP.value else _polish_budget(s) + direct
 
     def fit_seed(self) -> Poly6Torques:
@@ -657,6 +683,39 @@ class _Search:
                       f"{heights} m | {levels.levels(outcomes).text()}",
                       before + max(budget, seen[0]) * per)
 
+    def run_free(self) -> None:
+        """Free controls from the best feasible poly6 vault (`exact.solve_free`, on the
+        workers' threads in this process)."""
+        from mjvault.optimize import exact
+
+        job, s, st = self.job, self.job.settings, self.state
+        if st.best_feasible_x is None:  # no feasible poly6 vault to start from
+            return
+        before = st.evaluations
+        torques = problem.node_basis(job).to_torques(st.best_feasible_x)
+        done = [0]
+
+        def tick(n):
+            done[0] += n
+            if self.progress is not None and done[0] % 5 == 0:
+                self.tell("free", f"free controls | {done[0]} ipopt (exact) iterations | "
+                          f"best feasible {self.best_text()}",
+                          before + done[0] * EXACT_ITERATION_VAULTS)
+
+        outcome, space = exact.solve_free(job, torques, step_s=s.free_step_s,
+                                          on_iteration=tick, threads=s.workers)
+        st.evaluations += 1
+        st.free = (outcome, space, st.best_feasible_h)
+        st.history.append(HistoryRow(
+            phase="free", evaluations=st.evaluations, best_height_m=st.best_feasible_h,
+            height_m=outcome.height_m if outcome.feasible else math.nan,
+            max_violation=outcome.max_violation, wall_s=time.perf_counter() - self.t_start))
+        if self.progress is not None:
+            self.tell("free", f"free controls done | {outcome.height_m:.3f} m "
+                      f"({'feasible' if outcome.feasible else 'infeasible'}) against poly6 "
+                      f"{st.best_feasible_h:.3f} m", before + max(done[0], FREE_PLAN_ITERATIONS)
+                      * EXACT_ITERATION_VAULTS)
+
     # --- the result ------------------------------------------------------------------
 
     def result(self) -> OptimizeResult:
@@ -669,6 +728,8 @@ class _Search:
         else:
             x = basis.from_torques(st.seed_torques or Poly6Torques())
         torques = basis.to_torques(x)
+        if st.free and st.free[0].feasible:
+            torques = st.free[1].controls(st.free[0].x)
         vault = problem.vault(job.scenario, torques)
         e = problem.score(job.scenario, vault, job.bounds)
         check = problem.check_step(job.scenario, torques, vault)
@@ -686,4 +747,5 @@ class _Search:
             history=tuple(st.history),
             polish_starts=st.polish_starts,
             direct=st.direct,
+            free=st.free,
         )

@@ -83,6 +83,8 @@ class SearchState:
     # them; the direct solves start from these.
     polished: tuple = ()
     direct: tuple = ()  # the direct solves' outcomes (mjvault.optimize.direct.Outcome)
+    # With controls = "free": (outcome, free.FreeSpace, poly6 height) of the free solve.
+    free: tuple = ()
     evaluations: int = 0
     wall_s: float = 0.0
     history: list[HistoryRow] = dataclasses.field(default_factory=list)

@@ -108,6 +108,10 @@ def load_sweep(path, *, values=None, seeds: int | None = None, job_file=None) ->
             raise ConfigError("--job", f"{job_file}: no such file")
         sweep_file = dataclasses.replace(sweep_file, job_path=job_path)
     job = load_job(sweep_file.job_path)
+    if job.settings.controls != "poly6":
+        # A sweep's warm starts and summaries are poly6 torques.
+        raise ConfigError("optimizer.controls", f"{sweep_file.job_path}: a sweep's job must "
+                          f"have poly6 controls, got {job.settings.controls!r}")
     points = []
     for index, value in enumerate(sweep_file.values):
         try:
