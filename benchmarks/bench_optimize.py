@@ -30,13 +30,13 @@ against the criteria 1 mm and 0.1 %.
    method in turn, in this process, and per seed the ratio of the heights and of the
    wall times against the first method (the guesses use the job's own method). A
    direct method may name its NLP solver: `direct:ipopt`, `direct:slsqp`. A method may
-   also be a job file (`optimize/benchmark_exact.toml`): its optimiser settings, on
-   the scenario and bounds of --job, which it must share.
+   also be a job file (`optimize/benchmark_single_shooting.toml`): its optimiser
+   settings, on the scenario and bounds of --job, which it must share.
 
     python benchmarks/bench_optimize.py [--seeds 10] [--first-seed 1] [--guesses 10]
         [--workers 2] [--methods single_shooting,direct:slsqp,direct:ipopt] [--json FILE]
-    python benchmarks/bench_optimize.py --job optimize/benchmark_exact.toml \
-        --methods optimize/benchmark.toml,optimize/benchmark_exact.toml --first-seed 71
+    python benchmarks/bench_optimize.py --first-seed 71 \
+        --methods optimize/benchmark_single_shooting.toml,optimize/benchmark.toml
 """
 
 from __future__ import annotations

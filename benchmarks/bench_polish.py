@@ -76,7 +76,7 @@ def polish_starts(job, n_starts: int):
 def main():
     global _JOB
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--job", default=str(ROOT / "optimize" / "benchmark.toml"))
+    parser.add_argument("--job", default=str(ROOT / "optimize" / "benchmark_single_shooting.toml"))
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--starts", type=int, default=16)
     parser.add_argument("--workers", type=int, default=2)

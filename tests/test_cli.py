@@ -24,7 +24,8 @@ from mjvault.core.scenario import BENCHMARK
 from mjvault.io import atomic, rundir
 
 REPO = Path(__file__).resolve().parents[1]
-BENCHMARK_TOML = REPO / "optimize" / "benchmark.toml"
+# Single shooting: the tests of the search and polish, and the job files that vary it.
+BENCHMARK_TOML = REPO / "optimize" / "benchmark_single_shooting.toml"
 # The subprocess imports the same mjvault as this test session (installed or source tree).
 PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])
 BENCHMARK_POLE = ["--length", "4.57", "--stiffness", "2522"]

@@ -39,7 +39,9 @@ from mjvault.optimize.search import optimize
 from mjvault.optimize.slsqp import RESTORE_VIOLATION
 
 REPO = Path(__file__).resolve().parents[1]
-BENCHMARK_TOML = REPO / "optimize" / "benchmark.toml"
+# Single shooting: the tests of the search and polish, and the job files that vary it.
+BENCHMARK_TOML = REPO / "optimize" / "benchmark_single_shooting.toml"
+EXACT_TOML = REPO / "optimize" / "benchmark.toml"  # the default: the exact direct method
 PACKAGE_PARENT = str(Path(mjvault.__file__).resolve().parents[1])
 
 # The benchmark with a bar window and power bounds wide enough that a few hundred
@@ -584,6 +586,19 @@ def test_power_unbounded_job_is_the_benchmark_without_power_bounds():
                                                    hip_power_W=None)
 
 
+def test_the_benchmark_job_is_the_single_shooting_one_solved_by_the_exact_direct_method():
+    bench = load_job(EXACT_TOML)
+    single = load_job(BENCHMARK_TOML)
+    assert bench.scenario == single.scenario and bench.bounds == single.bounds
+    assert single.settings.method == "single_shooting"
+    assert bench.settings == dataclasses.replace(
+        single.settings, method="direct", direct_derivatives="exact", direct_from="search",
+        direct_starts=1, direct_relax_hand_Nm=200.0, direct_iterations=3000)
+    free = load_job(REPO / "optimize" / "benchmark_free.toml")
+    assert free.scenario == bench.scenario and free.bounds == bench.bounds
+    assert free.settings == dataclasses.replace(bench.settings, controls="free")
+
+
 def test_hand_power_bounded_job_is_the_benchmark_with_a_hand_power_bound():
     bench = load_job(BENCHMARK_TOML)
     bounded = load_job(REPO / "optimize" / "hand_power_bounded.toml")
@@ -663,6 +678,26 @@ def test_benchmark_killed_in_cmaes_and_in_slsqp_resumes_to_the_same_result(tmp_p
     assert proc.returncode == 0, proc.stderr
     assert_same_run(out, ref)
     assert json.loads((ref / "result.json").read_text(encoding="utf-8"))["feasible"]
+
+
+@pytest.mark.slow
+def test_benchmark_killed_in_its_exact_direct_phase_resumes_to_the_same_result(tmp_path):
+    """The default benchmark job (exact direct method, ~1–2 min a run on 2 cores),
+    SIGKILLed 10 s into its direct phase and resumed: the direct phase runs again from
+    its checkpointed start and ends where the uninterrupted run ended."""
+    ref = tmp_path / "reference"
+    proc = cli("optimize", EXACT_TOML, "--out", ref, "--quiet", cwd=tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "killed"
+    state = run_until_killed(EXACT_TOML, out, lambda s: s.phase == "direct", delay_s=10.0,
+                             timeout_s=900)
+    assert state.phase == "direct" and not state.direct
+    proc = cli("optimize", EXACT_TOML, "--out", out, "--quiet", "--resume", cwd=tmp_path,
+               timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    assert_same_run(out, ref)
+    record = json.loads((ref / "result.json").read_text(encoding="utf-8"))
+    assert record["feasible"] and record["direct"][0]["converged"]
 
 
 # --- the direct method -------------------------------------------------------------------

@@ -53,7 +53,7 @@ def test_the_shipped_sweeps_span_the_thesis_ranges_and_a_step_beyond(name, param
     assert sweep.parameter == parameter
     values = sweep.file.values
     assert (values[0], values[-1], len(values)) == (first, last, count)
-    assert sweep.file.job_path == (REPO / "optimize" / "benchmark.toml").resolve()
+    assert sweep.file.job_path == (REPO / "optimize" / "benchmark_single_shooting.toml").resolve()
     # Every point's job is the base job with the take-off compensated, and nothing else.
     for point in sweep.points:
         assert point.job.scenario == compensated(sweep.job.scenario, parameter, point.value)
