@@ -365,7 +365,10 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
             "height_m": outcome.height_m, "feasible": outcome.feasible,
             "max_violation": outcome.max_violation, "converged": outcome.success,
             "message": outcome.message, "iterations": outcome.iterations,
-            "wall_s": outcome.wall_s, "knots": space.knots, "step_s": space.step_s,
+            "wall_s": outcome.wall_s,
+            # (no space where the poly6 vault it started from did not release)
+            "knots": None if space is None else space.knots,
+            "step_s": None if space is None else space.step_s,
             "poly6_height_m": poly6_height, "gap_m": outcome.height_m - poly6_height,
             "chosen": bool(outcome.feasible),
             "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}

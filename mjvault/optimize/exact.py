@@ -58,7 +58,6 @@ BRANCH_M = 1e-3
 CONTROL_BOX = 2.0  # node torques over their bounds stay in ±this (the bounds are rows)
 PHASE_MIN_STEPS = 5  # steps of a phase of the two-phase transcription, at least
 RELEASE_MARGIN_M = 1e-6  # the chord stays this far below the release value before it
-TIGHTEN = ("grid", "two-phase")
 # A step's functions as C (`_compiled`): -O1 compiles the ~20 MB CasADi writes (the
 # B-splines' coefficients, once per derivative) in ~30 s; -O2 takes far longer for
 # little. No contraction into fused multiply-adds, as in the simulator's callback.
