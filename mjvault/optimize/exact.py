@@ -849,8 +849,9 @@ def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
                threads: int = 1):
     """The free-control optimum from a vault's torques (poly6 or free; sampled at the
     knots every step_s), by grid rounds on the simulator's grid (the answer of
-    `solve_start` is the natural start: free controls contain every poly6 profile, so
-    from there the optimum can only rise). Returns a `direct.Outcome` whose x is the
+    `solve_start` is the natural start: its poly6 profile sampled at the knots is a
+    piecewise-linear approximation of it, O(step²) away, not the profile itself).
+    Returns a `direct.Outcome` whose x is the
     `free.FreeSpace` coordinates, and the space."""
     r = problem.vault(job.scenario, torques)
     if not r.pole_released:

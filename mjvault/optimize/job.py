@@ -102,9 +102,9 @@ class Settings:
     # The result's control space: "poly6", the thesis' 21 coefficients; "free", torques
     # piecewise linear between knots every free_step_s (a whole number of steps), solved
     # after the direct phase from its poly6 optimum (mjvault.optimize.exact.solve_free;
-    # needs method = "direct" with direct_derivatives = "exact"). Free controls contain
-    # the poly6 profiles, so their optimum bounds poly6's from above; result.json gives
-    # both and the gap (`free`).
+    # needs method = "direct" with direct_derivatives = "exact"). Free controls
+    # approximate any poly6 profile to O(free_step_s²), so their optimum says what the
+    # poly6 format gives up (up to that); result.json gives both and the gap (`free`).
     controls: str = "poly6"
     free_step_s: float = 0.05
 
