@@ -86,6 +86,10 @@ class Run:
     # The optimum again at a quarter step (OptimizeResult.step_check).
     step_change_mm: float | None = None
     ledger_residual_pct: float | None = None
+    # controls = "free": the poly6 optimum the free solve started from, and the free
+    # solve's own wall (the run's wall less it: what the poly6 job would have taken).
+    poly6_height_m: float | None = None
+    free_wall_s: float | None = None
 
 
 def _cpu_s() -> float:
@@ -116,7 +120,8 @@ def _run(label, job: Job, initial_torques=None, start=None) -> tuple[Run, object
               res.apex_x_m, res.evaluations, wall, cpu, evals_1, wall_1,
               None if start is None else start.height_m,
               None if start is None else start.max_violation,
-              1e3 * check.height_change_m, 100.0 * check.residual_fraction)
+              1e3 * check.height_change_m, 100.0 * check.residual_fraction,
+              *((res.free[2], res.free[0].wall_s) if res.free else (None, None)))
     return run, res
 
 
@@ -169,8 +174,11 @@ def _source_state() -> dict:
 
 
 def _progress(run: Run):
-    print(f"{run.label}: {run.height_m:.4f} m, feasible {run.feasible}, {run.evaluations} "
-          f"evaluations, {run.wall_s:.1f} s", file=sys.stderr, flush=True)
+    poly6 = ("" if run.poly6_height_m is None else
+             f" (from the poly6 optimum {run.poly6_height_m:.7f} m; free solve "
+             f"{run.free_wall_s:.1f} s)")
+    print(f"{run.label}: {run.height_m:.7f} m, feasible {run.feasible}, {run.evaluations} "
+          f"evaluations, {run.wall_s:.1f} s{poly6}", file=sys.stderr, flush=True)
 
 
 def summary(runs: list[Run]) -> dict:
@@ -199,6 +207,14 @@ def summary(runs: list[Run]) -> dict:
             statistics.fmean(r.evaluations_to_1pct for r in near) if near else math.nan)
         out["wall_to_1pct_s_mean"] = (
             statistics.fmean(r.wall_to_1pct_s for r in near) if near else math.nan)
+        poly6 = [r.poly6_height_m for r in ok if r.poly6_height_m is not None]
+        if poly6:  # free controls: the poly6 optima they started from, and the gap
+            out.update({"poly6_height_m_mean": statistics.fmean(poly6),
+                        "poly6_height_m_min": min(poly6), "poly6_height_m_max": max(poly6),
+                        "poly6_spread": (max(poly6) - min(poly6)) / statistics.fmean(poly6),
+                        "gap_m_mean": mean - statistics.fmean(poly6),
+                        "poly6_wall_s_mean": statistics.fmean(
+                            r.wall_s - r.free_wall_s for r in ok if r.free_wall_s is not None)})
         out["step_converged"] = sum(
             abs(r.step_change_mm) < 1e3 * STEP_CHECK_HEIGHT_M
             and r.ledger_residual_pct <= 100.0 * STEP_CHECK_LEDGER_FRACTION for r in ok)
@@ -234,7 +250,12 @@ def summary_line(name, s):
             f"{s['wall_s_mean']:.1f} s wall ({s['cpu_s_mean']:.1f} s CPU) per run, within 1 % "
             f"after {s['evaluations_to_1pct_mean']:.0f} evaluations / "
             f"{s['wall_to_1pct_s_mean']:.1f} s; {s['step_converged']} of {s['feasible']} "
-            f"feasible optima converged at their step (1 mm, 0.1 %)")
+            f"feasible optima converged at their step (1 mm, 0.1 %)"
+            + ("" if "poly6_height_m_mean" not in s else
+               f"; from poly6 optima of {s['poly6_height_m_mean']:.4f} m (min "
+               f"{s['poly6_height_m_min']:.4f}, max {s['poly6_height_m_max']:.4f}, spread "
+               f"{100 * s['poly6_spread']:.2f} %, {s['poly6_wall_s_mean']:.1f} s wall without "
+               f"the free solve), a gap of {s['gap_m_mean']:.4f} m"))
 
 
 def main():
