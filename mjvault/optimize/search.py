@@ -93,12 +93,12 @@ _DIRECT_DISTINCT = 1e-3
 # upper bound (solves that converge end sooner).
 DIRECT_ITERATION_VAULTS = 50
 # With exact derivatives (`direct_derivatives = "exact"`) an IPOPT iteration (the
-# exact Hessian of the Lagrangian, on the workers' threads) takes about 0.4 s, the time
-# of ~200 vaults on two workers, and a start typically converges in 400-600 iterations
-# of its `direct_iterations`: the plan counts EXACT_PLAN_ITERATIONS a start (at most
-# the budget), and grows with the iterations where a start needs more.
-EXACT_ITERATION_VAULTS = 200
-EXACT_PLAN_ITERATIONS = 600
+# exact Hessian of the Lagrangian on the workers' threads, compiled steps) takes about
+# 0.2-0.3 s, the time of ~120 vaults on two workers, and a benchmark start converges in
+# 200-300 iterations of its `direct_iterations`: the plan counts EXACT_PLAN_ITERATIONS
+# a start (at most the budget), and grows with the iterations where a start needs more.
+EXACT_ITERATION_VAULTS = 120
+EXACT_PLAN_ITERATIONS = 300
 # The free solve after the direct phase (controls = "free"): its grid rounds from the
 # poly6 optimum, planned at this many iterations.
 FREE_PLAN_ITERATIONS = 200
