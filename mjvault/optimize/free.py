@@ -2,9 +2,11 @@
 
 The poly6 profiles of the thesis are a 21-dimensional subspace of the torques a vaulter
 could apply. Free controls, each torque's value at a knot every `step_s` seconds from
-take-off (linear between knots, constant after the last), span far more, so their
-optimum bounds the poly6 optimum from above: the gap says how much the thesis'
-exchange format gives up. They are an optimiser's relaxation, not an exchange format;
+take-off (linear between knots, constant after the last), span far more. They do not
+contain the poly6 profiles (a poly6 is not piecewise linear) but approximate any of them
+to O(step²), so their optimum, up to that, says how much the thesis' exchange format
+gives up; a free optimum found by a local solve is a lower bound on it (docs/RESULTS.md).
+They are an optimiser's relaxation, not an exchange format;
 the direct method (mjvault.optimize.direct) solves in either space.
 
 Where the simulator has its compiled callback, the torques run inside it through
