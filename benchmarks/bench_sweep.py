@@ -67,6 +67,10 @@ def run_point(job, changes):
         "evaluations": res.evaluations,
         "tracker_seeds": seeds,
         "wall_s": time.perf_counter() - t0,
+        # With method = "direct": each direct solve's answer and whether it converged
+        # (a point whose solve did not converge is not read as an optimum).
+        "direct": [{"height_m": o.height_m, "feasible": o.feasible, "converged": o.success,
+                    "iterations": o.iterations, "message": o.message} for o in res.direct],
     }
 
 
@@ -88,9 +92,12 @@ def main():
           f"{'seeds':>5s} {'wall s':>7s}", flush=True)
     for name in names:
         r = out[name] = run_point(job, POINTS[name])
+        solves = "".join(f" direct {d['height_m']:.4f} m "
+                         f"{'converged' if d['converged'] else 'NOT converged'}"
+                         for d in r["direct"])
         print(f"{name:>24s} {'yes' if r['feasible'] else 'NO':>5s} {r['height_m']:9.4f} "
               f"{r['max_violation']:8.2e} {r['evaluations']:6d} {r['tracker_seeds']:5d} "
-              f"{r['wall_s']:7.1f}", flush=True)
+              f"{r['wall_s']:7.1f}{solves}", flush=True)
     feasible = sum(r["feasible"] for r in out.values())
     thesis = [r for n, r in out.items() if n in THESIS_RANGE_ENDS]
     print(f"feasible {feasible}/{len(out)}; at the ends of the thesis' ranges "
