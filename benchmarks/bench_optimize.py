@@ -121,7 +121,8 @@ def _run(label, job: Job, initial_torques=None, start=None) -> tuple[Run, object
               None if start is None else start.height_m,
               None if start is None else start.max_violation,
               1e3 * check.height_change_m, 100.0 * check.residual_fraction,
-              *((res.free[2], res.free[0].wall_s) if res.free else (None, None)))
+              poly6_height_m=res.free[2] if res.free else None,
+              free_wall_s=res.free[0].wall_s if res.free else None)
     return run, res
 
 
