@@ -27,6 +27,16 @@ VALUE_ATOL = 1e-8
 # Central differences with a step of 1e-6 on O(1) variables: truncation ~1e-12 × the
 # third derivative (the stiff pole makes it ~1e3), rounding ~1e-10 / 1e-6.
 DIFFERENCE_RTOL = 1e-5
+# The chord between two fine steps from the cubic through its values and rates there,
+# against the vault's at half the fine step (the cubic's h⁴ error and the two
+# integrations' difference): at most 2.5e-6 m with half steps over the example vault,
+# 1.5e-7 m with quarter steps; 2e-5 m is 1/50 of exact.TOUCH_MARGIN_M, the margin
+# that estimate keeps.
+HERMITE_ATOL = 2e-5
+# The fine vault's window of equal steps to its release against the simulator's full
+# fine steps and a shorter one (two RK4 integrations on steps of at most 2.5 ms): its
+# chord at release and height 8e-9 and 7e-8 m apart over the example vault; 1e-6 m.
+WINDOW_ATOL = 1e-6
 EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_Nm=200.0)
 
 
@@ -147,6 +157,47 @@ def test_free_controls_transcribe_the_simulators_free_vault(vault):
     assert np.allclose(hand, free_vault.trajectory["torque_hand_Nm"][1:], atol=1e-9, rtol=0)
     with pytest.raises(ValueError, match="not a whole number of steps"):
         exact.free_space(job, 1.0, step_s=0.015)
+
+
+def test_a_grid_with_its_vault_on_the_fine_step_is_both_vaults(vault):
+    """An accuracy round's grid (`fine`) at the simulator's vaults: its fine-step rows
+    (a quarter step, the step check's) have zero defects and the chord at its release
+    value at their release row, its accuracy row is the simulator's height at the step
+    minus that at the fine step, and the chord between two fine steps (the cubic at the
+    middle) is the vault's there at half the fine step; a round's multipliers map onto
+    the same grid unchanged."""
+    job, x, result, m = vault
+    torques = problem.node_basis(job).to_torques(x)
+    n, ib, _, T, _ = exact.vault_times(job, torques)
+    hf = BENCHMARK.timestep_s / exact.FINE_DIVISIONS
+    fine = problem.vault(BENCHMARK.replace(timestep_s=hf), torques)
+    finer = problem.vault(BENCHMARK.replace(timestep_s=hf / 2), torques)
+    assert fine.pole_released and finer.pole_released
+    nf = int(np.floor(fine.release_time_s / hf - 1e-9)) - exact.FINE_DIVISIONS
+    pb = exact.Grid(m, n, ib, fine=nf)
+    w = pb.guess(x, T, fine.release_time_s)
+    g = np.array(ca.Function("g", [pb.w], [pb.g])(w)).ravel()
+    main = pb.k * pb.N
+    shadow = g[main:main + pb.kf * pb.Nf].reshape(pb.Nf, pb.kf)
+    assert np.max(np.abs(shadow[:, :10])) < 1e-12
+    # Its last steps are a window of equal ones, not the simulator's full steps and a
+    # shorter one: two RK4 integrations on steps of at most 2.5 ms (WINDOW_ATOL).
+    assert abs(shadow[-1, 10]) < WINDOW_ATOL  # the chord at its release value
+    assert abs(g[-1] - (result.height_m - fine.height_m)) < WINDOW_ATOL
+    assert result.height_m != fine.height_m  # two vaults, not one compared with itself
+    # The middles of the full fine steps against the rows between of the vault at half
+    # the fine step (its own integration): a cubic through values and rates errs by
+    # h⁴ c''''/384.
+    release = BENCHMARK.release_chord_fraction * BENCHMARK.pole_length_m
+    middles = shadow[:nf, 11] + release
+    rows = np.asarray(finer.trajectory["chord_m"])[1:2 * nf:2]
+    assert np.max(np.abs(middles - rows)) < HERMITE_ATOL
+    lam = {"lam_g": np.arange(g.size, dtype=float), "lam_x": np.arange(w.size, dtype=float)}
+    lg, lx = pb.warm(pb, lam)
+    assert np.array_equal(lg, lam["lam_g"]) and lx.size == w.size
+    assert np.count_nonzero(lx) == pb.nc + 1  # controls (one of them 0) T and Tf
+    with pytest.raises(ValueError, match="same vaults"):
+        exact.Grid(m, n, ib).warm(pb, lam)
 
 
 def test_bend_rows_are_the_nearly_equal_dips_of_the_chord():

@@ -58,6 +58,41 @@ BRANCH_M = 1e-3
 CONTROL_BOX = 2.0  # node torques over their bounds stay in ±this (the bounds are rows)
 PHASE_MIN_STEPS = 5  # steps of a phase of the two-phase transcription, at least
 RELEASE_MARGIN_M = 1e-6  # the chord stays this far below the release value before it
+# Accuracy rounds (`_Solves.accurate`): where the best answer's height moves by
+# problem.STEP_CHECK_HEIGHT_M or more at a quarter of the step (an optimum of the grid,
+# owing its height to the step's error: docs/notes/direct-method.md, "Optima of the
+# grid"), grid rounds with the same vault on the step check's quarter step beside it
+# (FINE_DIVISIONS), the two heights within ACCURACY_M of each other, half the check's
+# 1 mm. Half the step instead is 40 % cheaper but not enough: answers then had the
+# half-step height within 0.2 mm and moved by 1.24 mm at a quarter step (the optimiser
+# finds where both steps err alike).
+FINE_DIVISIONS = 4
+ACCURACY_M = 5e-4
+# The fine vault's release lies in a window of this many equal steps (each at most the
+# fine step) after its full fine steps, so that its release can move by a whole step of
+# the grid's in a round, as the grid's does: with its last step alone variable (as the
+# grid's), it moved by one fine step a round, and with half steps 16 rounds moved the
+# release by 50 ms, the height still rising 30 mm a round (notes).
+FINE_WINDOW = 2 * FINE_DIVISIONS
+# Accuracy rounds start from the best answer where its height moves by less than this
+# at a quarter step, else from the start (where it is feasible and converged): from
+# answers 1.1 and 24 mm off they reached vaults 0.45 and 0.09 m above the rounds from the
+# start; from one 640 mm off IPOPT ended infeasible after 500 iterations (notes).
+ACCURACY_FROM_ANSWER_M = 0.05
+# Accuracy rounds of a start, at most: off the benchmark their release step and bend row
+# moved by one a round for eight rounds, the height still rising (notes).
+ACCURACY_ROUNDS = 16
+# In accuracy rounds the chord on the fine step, at its rows and between them (the
+# cubic through its values and rates at two rows, at the middle), stays this far below
+# its release value until APPROACH_S before the release: a vault whose chord rose to
+# within a whisker of it and fell back, the release a hump later, is released at that
+# first hump at a finer step (measured with half steps: 0.85 and 1.66 m lower at a
+# quarter step, the hump 1 µm below the release value on half the step, at a row or
+# between two). 1 mm of chord is 0.02 % of the pole, 25 × what a hump moved between half
+# and quarter steps; in the last APPROACH_S the chord rises to its release value
+# (~2 m/s, 40 mm).
+TOUCH_MARGIN_M = 1e-3
+APPROACH_S = 0.02
 # A step's functions as C (`_compiled`): -O1 compiles the ~20 MB CasADi writes (the
 # B-splines' coefficients, once per derivative) in ~30 s; -O2 takes far longer for
 # little. No contraction into fused multiply-adds, as in the simulator's callback.
@@ -275,7 +310,10 @@ class Model:
         the step's defect and the path constraints at its end row, built once.
 
         "grid": inputs (y_prev, y, controls, t0, h, tb, T, chord at the bend row); the
-        hand bound also narrowed from tb to the release. "two_phase": inputs (y_prev, y,
+        hand bound also narrowed from tb to the release. "shadow": inputs (y_prev, y,
+        controls, t0, h); the defect, the chord at the row and between the two rows
+        TOUCH_MARGIN_M below its release value only (the vault on the fine step beside
+        a grid's, for its height). "two_phase": inputs (y_prev, y,
         controls, t0, h, tb, T, chord at tb, phase 2 or not, the release hand bound);
         the hand bound narrowed only in phase 2, the chord at its release value allowed
         at the last row."""
@@ -293,7 +331,14 @@ class Model:
         t = t0 + h
         tau = ctl.torque(xs, t, P)
         defects = [(e, 0, 0) for e in ca.vertsplit(y - self.step(yp, xs, t0, h, p))]
-        if kind == "grid":
+        if kind == "shadow":
+            ex0, ex1 = self.EX(yp, tau, p), self.EX(y, tau, p)  # chord and rate: no τ in them
+            c0, c1 = ex0[IEX["chord"]], ex1[IEX["chord"]]
+            middle = (c0 + c1) / 2 + h * (ex0[IEX["chord_rate"]] - ex1[IEX["chord_rate"]]) / 8
+            rows = defects + [(c1 - P.release, -np.inf, -TOUCH_MARGIN_M),
+                              (middle - P.release, -np.inf, -TOUCH_MARGIN_M)]
+            inputs = [yp, y, xs, t0, h]
+        elif kind == "grid":
             ex, path = self.path(y, tau, P.hand, symbolic=True)
             narrowed = P.hand + (t - tbs) / (Ts - tbs) * (P.hand_release - P.hand)
             rows = defects + path + [
@@ -519,11 +564,17 @@ class TwoPhase:
 
 class Grid:
     """n full steps of the simulator's and the release step; ib: the row of the smallest
-    chord sample, about which the max-bend time is the parabola vertex."""
+    chord sample, about which the max-bend time is the parabola vertex.
+
+    fine: with a number nf, the same controls' vault on the fine step (the step over
+    FINE_DIVISIONS) beside it (nf full fine steps and a window of FINE_WINDOW equal
+    ones to its own release, its states and release time variables
+    after the grid's), its height within ACCURACY_M of the grid's (`_Solves.accurate`).
+    """
 
     NARROWED, BEND, BELOW_RELEASE = -3, -2, -1  # rows of a stage, from its end
 
-    def __init__(self, m: Model, n: int, ib: int, threads: int = 1):
+    def __init__(self, m: Model, n: int, ib: int, threads: int = 1, fine: int | None = None):
         import casadi as ca
 
         b, dt, ctl = m.bounds, m.dt, m.controls
@@ -553,38 +604,93 @@ class Grid:
         HI[k + self.BELOW_RELEASE, N - 1] = np.inf
         _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0, m.val), b.hand_torque_Nm)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
-        g, lbg, ubg = _stack(path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)])
-        self.g = ca.vertcat(ca.vec(out), g)
-        self.lbg = np.r_[LO.ravel(order="F"), lbg]
-        self.ubg = np.r_[HI.ravel(order="F"), ubg]
-        self.f = -height
+        tail = path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)]
         self.lbw = np.r_[np.full(nc, -CONTROL_BOX), n * dt + 1e-5, np.full(10 * N, -np.inf)]
         self.ubw = np.r_[np.full(nc, CONTROL_BOX), (n + 1) * dt, np.full(10 * N, np.inf)]
+        steps, LO, HI = [ca.vec(out)], [LO.ravel(order="F")], [HI.ravel(order="F")]
+        self.fine = fine
+        if fine is not None:
+            hf, K = dt / FINE_DIVISIONS, FINE_WINDOW
+            Nf = fine + K
+            shadow, slo, shi = m.stage("shadow")
+            Tf, Yf = ca.MX.sym("Tf"), ca.MX.sym("Yf", 10, Nf)
+            self.w = ca.vertcat(self.w, Tf, ca.vec(Yf))
+            hw = (Tf - fine * hf) / K  # the window's steps
+            t0f = ca.horzcat(ca.DM(np.arange(fine) * hf).T,
+                             fine * hf + hw * ca.DM(np.arange(K)).T)
+            # (free controls' knots chosen at the window's nominal times: it may straddle
+            # one, the torque there then continued from the knots before; the fine vault
+            # is a reference for the height, the simulator has the last word)
+            nominal = np.arange(Nf) * hf
+            outf = _map(shadow, Nf, threads)(
+                ca.horzcat(ca.DM(m.y0), Yf[:, :-1]), Yf, ctl.stage_columns(xn, nominal),
+                t0f, ca.horzcat(ca.DM(np.full(fine, hf)).T, ca.repmat(hw, 1, K)),
+                ca.DM(m.p))
+            self.Nf, self.kf = Nf, outf.shape[0]
+            LOf, HIf = np.tile(slo[:, None], (1, Nf)), np.tile(shi[:, None], (1, Nf))
+            approach = min(Nf - 1, round(APPROACH_S / hf))
+            HIf[-2:, Nf - 1 - approach:Nf - 1] = -RELEASE_MARGIN_M
+            HIf[-2:, Nf - 1] = np.inf  # its release row: a terminal equality
+            steps.append(ca.vec(outf))
+            LO.append(LOf.ravel(order="F"))
+            HI.append(HIf.ravel(order="F"))
+            height_f, term_f = m.terminal(m.extras(Yf[:, Nf - 1]))
+            tail += [term_f[0], (height - height_f, -ACCURACY_M, ACCURACY_M)]
+            self.lbw = np.r_[self.lbw, fine * hf + 1e-5, np.full(10 * Nf, -np.inf)]
+            self.ubw = np.r_[self.ubw, (fine + K) * hf, np.full(10 * Nf, np.inf)]
+        g, lbg, ubg = _stack(tail)
+        self.g = ca.vertcat(*steps, g)
+        self.lbg = np.r_[tuple(LO) + (lbg,)]
+        self.ubg = np.r_[tuple(HI) + (ubg,)]
+        self.f = -height
         self.m, self.n, self.ib, self.k, self.N = m, n, ib, k, N
 
-    def guess(self, u, T):
+    def guess(self, u, T, Tf=None):
+        """The point of the vault of coordinates u released at T (with `fine`, released
+        at Tf on the fine step)."""
         dt, nc = self.m.dt, self.nc
-        T = min(max(T, self.lbw[nc]), self.ubw[nc])
-        ys, y = [], self.m.y0
-        for k in range(self.n + 1):
-            y = self.m.advance(y, u, k * dt, dt if k < self.n else T - self.n * dt)
-            ys.append(y)
-        return np.concatenate([u, [T], np.ravel(ys)])
+        parts = [u]
+        for n, h, release, at, last in ((self.n, dt, T, nc, 1),
+                                        (self.fine, dt / FINE_DIVISIONS, Tf,
+                                         nc + 1 + 10 * self.N, FINE_WINDOW)):
+            if n is None:
+                break
+            release = min(max(release, self.lbw[at]), self.ubw[at])
+            ys, y = [], self.m.y0
+            hl = (release - n * h) / last
+            for k in range(n + last):
+                y = self.m.advance(y, u, k * h if k < n else n * h + (k - n) * hl,
+                                   h if k < n else hl)
+                ys.append(y)
+            parts += [[release], np.ravel(ys)]
+        return np.concatenate(parts)
 
     def warm(self, before, rec):
         """The multipliers of the answer `rec` of the round `before` (a Grid of the same
-        model) on this grid: step j's rows from step j there, the release step's from
-        the release step, a step more repeating the one before the release, the rows
-        after the steps as they were; the states' bounds have none."""
+        model, with a vault on the fine step where this has one) on this grid: step j's
+        rows from step j there, the release step's from the release step, a step more
+        repeating the one before the release, the rows after the steps as they were;
+        the states' bounds have none."""
+        if (self.fine is None) != (before.fine is None):
+            raise ValueError("a grid warm-starts from a grid with the same vaults")
+
+        def steps(old, N):
+            if N <= old.shape[0]:
+                return np.r_[old[:N - 1], old[-1:]].ravel()
+            return np.r_[old[:-1], np.repeat(old[-2:-1], N - old.shape[0], axis=0),
+                         old[-1:]].ravel()
+
         lg, lx = rec["lam_g"], rec["lam_x"]
-        old = lg[:before.N * before.k].reshape(before.N, before.k)
-        N = self.N
-        if N <= before.N:
-            steps = np.r_[old[:N - 1], old[-1:]]
-        else:
-            steps = np.r_[old[:-1], np.repeat(old[-2:-1], N - before.N, axis=0), old[-1:]]
-        return (np.r_[steps.ravel(), lg[before.N * before.k:]],
-                np.r_[lx[:self.nc + 1], np.zeros(10 * N)])
+        main = before.N * before.k
+        parts = [steps(lg[:main].reshape(before.N, before.k), self.N)]
+        xs = [lx[:self.nc + 1], np.zeros(10 * self.N)]
+        if self.fine is not None:
+            shadow = before.Nf * before.kf
+            parts.append(steps(lg[main:main + shadow].reshape(before.Nf, before.kf), self.Nf))
+            main += shadow
+            at = before.nc + 1 + 10 * before.N
+            xs += [lx[at:at + 1], np.zeros(10 * self.Nf)]
+        return np.r_[tuple(parts) + (lg[main:],)], np.r_[tuple(xs)]
 
     def split(self, w):
         """(control coordinates, release time) of a point."""
@@ -598,6 +704,21 @@ class Grid:
         bend = g[:self.k * (self.n + 1)].reshape(self.n + 1, self.k)[:, self.k + self.BEND]
         touching = bool(min(bend[self.ib - 2], bend[self.ib]) < 1e-7)
         return n, touching
+
+    def bend_row(self, w):
+        """The row of the smallest chord of the grid's vault at the point w (its own
+        states: at a converged answer the simulator's)."""
+        ys = np.reshape(w[self.nc + 1:self.nc + 1 + 10 * self.N], (self.N, 10))
+        chord = [float(self.m.extras(y)[IEX["chord"]]) for y in np.r_[[self.m.y0], ys]]
+        return int(np.argmin(chord))
+
+    def fine_moves(self, w):
+        """(the release time on the fine step, its full fine steps next: a whole step of
+        the grid's later or earlier where it is at its window's end) of an answer."""
+        at = self.nc + 1 + 10 * self.N
+        Tf = float(w[at])
+        move = int(Tf > self.ubw[at] - 1e-6) - int(Tf < self.lbw[at] + 1e-6)
+        return Tf, max(0, self.fine + FINE_DIVISIONS * move)
 
 
 def _compiled(fn):
@@ -694,7 +815,11 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     vault = problem.vault(job.scenario, pb.m.controls.controls(w[:nc]))
     ev = problem.score(job.scenario, vault, job.bounds)
     defect = float(np.max(np.abs(g[:pb.k * pb.N].reshape(pb.N, pb.k)[:, :10]), initial=0.0))
-    return w, g, {"iterations": int(stats["iter_count"]), "status": stats["return_status"],
+    step = (problem.check_step(job.scenario, pb.m.controls.controls(w[:nc]), vault)
+            .height_change_m if vault.pole_released else math.nan)
+    return w, g, {"step_change_m": step,
+                  "step_converged": abs(step) < problem.STEP_CHECK_HEIGHT_M,
+                  "iterations": int(stats["iter_count"]), "status": stats["return_status"],
                   "converged": bool(stats["success"]), "wall_s": time.perf_counter() - t0,
                   "transcription_height_m": float(-sol["f"]), "height_m": ev.height_m,
                   "feasible": ev.feasible, "max_violation": ev.max_violation,
@@ -754,7 +879,8 @@ class _Solves:
         self.stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"],
                                  rec["height_m"], rec["feasible"], rec["converged"], (), 0))
         if rec["released"]:
-            key = (rec["feasible"], rec["height_m"] if rec["feasible"] else -rec["max_violation"])
+            key = (rec["feasible"], rec["feasible"] and rec["step_converged"],
+                   rec["height_m"] if rec["feasible"] else -rec["max_violation"])
             self.answers.append((key, -len(self.answers), w[:pb.m.controls.dim].copy(), rec))
         return w, g, rec
 
@@ -782,6 +908,54 @@ class _Solves:
                 if (n_next, ib_next) == (nb, ib):
                     break
                 nb, ib = n_next, ib_next
+
+    def accurate(self, threads, start=None):
+        """Where the best answer is feasible but its height not converged at the step
+        (`problem.check_step`), grid rounds with the vault on the fine step beside the
+        grid's (`Grid`'s fine), until its release steps and bend row stop moving: the
+        best vault whose height the step does not make. From that answer where it moves
+        by less than ACCURACY_FROM_ANSWER_M at a quarter step; else from `start` (the
+        start's coordinates) where its vault is feasible and converged at the step: an
+        optimum of the grid can lie a metre above the vaults whose height the step does
+        not make, a constraint IPOPT then meets from far outside."""
+        if not self.answers:
+            return
+        key, _, u, rec = max(self.answers, key=lambda a: a[:2])
+        if not key[0] or key[1]:  # no answer is feasible, or the best one is converged
+            return
+        m, job = self.m, self.job
+        if start is not None and not abs(rec["step_change_m"]) < ACCURACY_FROM_ANSWER_M:
+            torques = m.controls.controls(start)
+            vault = problem.vault(job.scenario, torques)
+            if (vault.pole_released and problem.score(job.scenario, vault, job.bounds).feasible
+                    and abs(problem.check_step(job.scenario, torques, vault).height_change_m)
+                    < problem.STEP_CHECK_HEIGHT_M):
+                u = np.asarray(start, dtype=float)
+        n, ib, _, T, _ = vault_times(job, m.controls.controls(u))
+        hf = m.dt / FINE_DIVISIONS
+        fine = problem.vault(job.scenario.replace(timestep_s=hf), m.controls.controls(u))
+        if not fine.pole_released:
+            return
+        Tf = fine.release_time_s
+        nf = max(0, math.floor(Tf / hf + 1e-9) - FINE_DIVISIONS)  # the window about Tf
+        before = None
+        for _ in range(ACCURACY_ROUNDS):
+            if self.spent() or not 2 <= ib <= n - 1:
+                break
+            pb = Grid(m, n, ib, threads, fine=nf)
+            warm = None if before is None else pb.warm(*before)
+            w, g, rec = self.run(f"accuracy, {n} steps, bend row {ib}, {nf} fine steps", pb,
+                                 pb.guess(u, T, Tf), warm)
+            (n_next, touching), (Tf_next, nf_next) = pb.moves(w, g), pb.fine_moves(w)
+            if not rec["released"] and (n_next, nf_next) == (n, nf):
+                break  # (a release at the end of the last step: the next round has it)
+            before = (pb, rec)
+            u, T = pb.split(w)
+            Tf = Tf_next
+            ib_next = pb.bend_row(w) if touching else ib
+            if (n_next, ib_next, nf_next) == (n, ib, nf):
+                break
+            n, ib, nf = n_next, ib_next, nf_next
 
     def outcome(self, message=None):
         from mjvault.optimize.direct import Outcome
@@ -828,6 +1002,7 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
                 x = w[:21]
                 tb, T = pb.times(w)
         run.grid(x, threads)
+        run.accurate(threads, start=x0)
     except ValueError as exc:  # the start does not vault
         return run.outcome(str(exc))
     return run.outcome()
@@ -862,6 +1037,7 @@ def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
     run = _Solves(job, m, on_iteration)
     try:
         run.grid(space.coordinates(torques), threads)
+        run.accurate(threads, start=space.coordinates(torques))
     except ValueError as exc:
         return run.outcome(str(exc)), space
     return run.outcome(), space
