@@ -285,6 +285,24 @@ def test_a_benchmark_search_start_reaches_the_one_optimum():
     assert abs(o.height_m - o.transcription_height_m) < VALUE_ATOL
 
 
+@pytest.mark.slow
+def test_an_optimum_of_the_grid_gives_way_to_one_converged_at_the_step():
+    """Off the benchmark (an 80 kg vaulter, a sweep point) the grid rounds from the
+    search's vault end at an optimum of the 10 ms grid (7.7981 m, +1.08 mm at a quarter
+    step, so the result was the search's 6.3637 m vault); the accuracy rounds take it to
+    a vault whose height moves by less than the step check's 1 mm, feasible by single
+    shooting and above that grid optimum's neighbourhood (7.8182 m compiled)."""
+    x0 = np.array(json.loads(STARTS.read_text())["mass80-0"])
+    job = Job(scenario=BENCHMARK.replace(body_mass_kg=80.0),
+              settings=dataclasses.replace(EXACT, direct_iterations=3000))
+    o = exact.solve_start(job, x0, threads=2)
+    assert o.feasible and o.max_violation <= constraints.FEASIBILITY_TOL
+    assert any(st.name.startswith("accuracy") for st in o.stages)
+    torques = problem.node_basis(job).to_torques(o.x)
+    assert abs(problem.check_step(job.scenario, torques).height_change_m) < 1e-3
+    assert o.height_m > 7.7
+
+
 def test_free_torques_files_round_trip_and_are_refused_by_field():
     from mjvault.core.controls import TorquesError
     from mjvault.optimize.free import NodeTorques

@@ -910,7 +910,7 @@ class _Solves:
                 nb, ib = n_next, ib_next
 
     def accurate(self, threads, start=None):
-        """Where the best answer is feasible but its height not converged at the step
+        """Where the highest feasible answer's height is not converged at the step
         (`problem.check_step`), grid rounds with the vault on the fine step beside the
         grid's (`Grid`'s fine), until its release steps and bend row stop moving: the
         best vault whose height the step does not make. From that answer where it moves
@@ -918,10 +918,13 @@ class _Solves:
         start's coordinates) where its vault is feasible and converged at the step: an
         optimum of the grid can lie a metre above the vaults whose height the step does
         not make, a constraint IPOPT then meets from far outside."""
-        if not self.answers:
+        feasible = [a for a in self.answers if a[0][0]]
+        if not feasible:
             return
-        key, _, u, rec = max(self.answers, key=lambda a: a[:2])
-        if not key[0] or key[1]:  # no answer is feasible, or the best one is converged
+        # The highest feasible answer, converged at the step or not (a lower one that is
+        # can be an answer of another branch: the 4.80 m pole's, 0.09 m lower).
+        _, _, u, rec = max(feasible, key=lambda a: (a[0][2], a[1]))
+        if rec["step_converged"]:
             return
         m, job = self.m, self.job
         if start is not None and not abs(rec["step_change_m"]) < ACCURACY_FROM_ANSWER_M:
