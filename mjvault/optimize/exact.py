@@ -16,7 +16,10 @@ stages:
    release; the max-bend time the parabola vertex of `constraints.max_bend_time`, the
    row of the smallest chord sample fixed in a round) until the release step and that
    row stop moving; from every dip of the chord within `BRANCH_M` of the smallest (the
-   narrowing may start at either, a choice no gradient sees), the best answer kept.
+   narrowing may start at either, a choice no gradient sees), the best answer kept;
+4. where the highest feasible answer's height moves by 1 mm or more at a quarter step
+   (an optimum of the 10 ms grid), accuracy rounds: grid rounds with the vault on the
+   quarter step beside the grid's, the two heights within ACCURACY_M (`_Solves.accurate`).
 
 Every answer is simulated again by the simulator and scored by the optimiser's own
 constraints (`problem.score`): on the grid the transcription is the simulator's own
@@ -58,7 +61,7 @@ BRANCH_M = 1e-3
 CONTROL_BOX = 2.0  # node torques over their bounds stay in ±this (the bounds are rows)
 PHASE_MIN_STEPS = 5  # steps of a phase of the two-phase transcription, at least
 RELEASE_MARGIN_M = 1e-6  # the chord stays this far below the release value before it
-# Accuracy rounds (`_Solves.accurate`): where the best answer's height moves by
+# Accuracy rounds (`_Solves.accurate`): where the highest feasible answer's height moves by
 # problem.STEP_CHECK_HEIGHT_M or more at a quarter of the step (an optimum of the grid,
 # owing its height to the step's error: docs/notes/direct-method.md, "Optima of the
 # grid"), grid rounds with the same vault on the step check's quarter step beside it
@@ -77,7 +80,8 @@ FINE_WINDOW = 2 * FINE_DIVISIONS
 # Accuracy rounds start from the best answer where its height moves by less than this
 # at a quarter step, else from the start (where it is feasible and converged): from
 # answers 1.1 and 24 mm off they reached vaults 0.45 and 0.09 m above the rounds from the
-# start; from one 640 mm off IPOPT ended infeasible after 500 iterations (notes).
+# start; from one 640 mm off IPOPT ended infeasible after 500 iterations (notes; half
+# steps beside the grid then).
 ACCURACY_FROM_ANSWER_M = 0.05
 # Accuracy rounds of a start, at most: off the benchmark their release step and bend row
 # moved by one a round for eight rounds, the height still rising (notes).
