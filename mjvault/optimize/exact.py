@@ -816,11 +816,8 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
     stats = solver.stats()
     nc = pb.m.controls.dim
-    vault = problem.vault(job.scenario, pb.m.controls.controls(w[:nc]))
-    ev = problem.score(job.scenario, vault, job.bounds)
+    vault, ev, step = _judged(job, pb.m.controls.controls(w[:nc]))
     defect = float(np.max(np.abs(g[:pb.k * pb.N].reshape(pb.N, pb.k)[:, :10]), initial=0.0))
-    step = (problem.check_step(job.scenario, pb.m.controls.controls(w[:nc]), vault)
-            .height_change_m if vault.pole_released else math.nan)
     return w, g, {"step_change_m": step,
                   "step_converged": abs(step) < problem.STEP_CHECK_HEIGHT_M,
                   "iterations": int(stats["iter_count"]), "status": stats["return_status"],
@@ -830,6 +827,16 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
                   "released": vault.pole_released, "release_time_s": vault.release_time_s,
                   "defect": defect, "lam_g": np.array(sol["lam_g"]).ravel(),
                   "lam_x": np.array(sol["lam_x"]).ravel()}
+
+
+def _judged(job, controls):
+    """The simulator's vault of these controls, its score by the optimiser's constraints
+    and how far its height moves at a quarter of the step (nan where it does not
+    release)."""
+    vault = problem.vault(job.scenario, controls)
+    step = (problem.check_step(job.scenario, controls, vault).height_change_m
+            if vault.pole_released else math.nan)
+    return vault, problem.score(job.scenario, vault, job.bounds), step
 
 
 def vault_times(job, controls):
@@ -932,11 +939,8 @@ class _Solves:
             return
         m, job = self.m, self.job
         if start is not None and not abs(rec["step_change_m"]) < ACCURACY_FROM_ANSWER_M:
-            torques = m.controls.controls(start)
-            vault = problem.vault(job.scenario, torques)
-            if (vault.pole_released and problem.score(job.scenario, vault, job.bounds).feasible
-                    and abs(problem.check_step(job.scenario, torques, vault).height_change_m)
-                    < problem.STEP_CHECK_HEIGHT_M):
+            vault, ev, step = _judged(job, m.controls.controls(start))
+            if vault.pole_released and ev.feasible and abs(step) < problem.STEP_CHECK_HEIGHT_M:
                 u = np.asarray(start, dtype=float)
         n, ib, _, T, _ = vault_times(job, m.controls.controls(u))
         hf = m.dt / FINE_DIVISIONS
