@@ -1,5 +1,6 @@
 """The direct method with exact derivatives (mjvault.optimize.exact), against the
-simulator it transcribes and against differences of itself."""
+simulator it transcribes, against differences of itself and on a problem whose optimum is
+known (the brachistochrone)."""
 
 import dataclasses
 import json
@@ -367,3 +368,102 @@ def test_a_free_controls_job_writes_torques_that_simulate_reproduces(tmp_path):
     height = json.loads((again / "result.json").read_text())["height_m"]
     assert abs(height - record["height_m"]) < 1e-6
 
+
+
+# --- a problem whose optimum is known ---------------------------------------------------
+
+GRAVITY = 9.81
+# A bead from rest at the origin to (1 m, −1 m): on the cycloid to it the bead is still
+# descending at the end (φ ≈ 2.41 rad < π), in T* ≈ 0.583 s.
+BEAD_END = (1.0, -1.0)
+BEAD_KNOT_S = 0.05  # the angle piecewise linear between knots, as free controls are
+# The answer is the optimum of RK4 on 10 ms steps, a problem O(h⁴) from the bead's: its
+# time measured 1.1e-10 s from T*, its knots 1.0e-7 rad from ω t. 100 × those: a last
+# step 0.1 % too long (8 µs) moves the time by 2.9e-6 s and fails.
+BEAD_TIME_ATOL = 1e-8
+BEAD_ANGLE_ATOL = 1e-5
+
+
+def cycloid(xb, zb):
+    """The brachistochrone to (xb, zb) (zb < 0): the time, and ω of its angle from the
+    vertical θ(t) = ω t. The cycloid x = r(φ − sin φ), z = −r(1 − cos φ), φ = t √(g/r)
+    (Bernoulli 1696)."""
+    from scipy.optimize import brentq
+
+    phi = brentq(lambda p: (p - np.sin(p)) / (1 - np.cos(p)) - xb / -zb, 1e-6, 2 * np.pi - 1e-6)
+    r = -zb / (1 - np.cos(phi))
+    return phi * np.sqrt(r / GRAVITY), np.sqrt(GRAVITY / r) / 2
+
+
+def test_the_transcription_finds_the_brachistochrone():
+    """The vault's transcription (`exact.shooting` of RK4 steps, `release_steps` and
+    `release_bounds`: full steps then a last one to a release whose time is a variable,
+    reached in rounds that move the step count where the release sits at its bound; IPOPT
+    with `exact.ipopt_options`) on a problem with a closed-form optimum: a bead sliding
+    without friction, its path's angle from the vertical θ the control, from rest to a
+    point in the least time. The optimum is the cycloid, θ(t) = ω t (linear, so the
+    piecewise-linear controls hold it): the answer's time and angles are its."""
+    from mjvault.core.rk4 import rk4_step
+
+    dt = BENCHMARK.timestep_s
+    T_star, omega = cycloid(*BEAD_END)
+
+    def f(y, th):
+        return ca.vertcat(y[2] * ca.sin(th), -y[2] * ca.cos(th), GRAVITY * ca.cos(th))
+
+    yp, y, xs, t0, h = (ca.SX.sym(n, k) for n, k in (("yp", 3), ("y", 3), ("xs", 3),
+                                                       ("t0", 1), ("h", 1)))
+
+    def angle(t, xs):  # knots left, right and the left knot's time
+        return xs[0] + (t - xs[2]) / BEAD_KNOT_S * (xs[1] - xs[0])
+
+    step = rk4_step(lambda t, yy: f(yy, angle(t, xs)), t0, yp, h)
+    stage = ca.Function("bead", [yp, y, xs, t0, h], [y - step])
+    advance = ca.Function("advance", [yp, xs, t0, h], [step])
+
+    def transcription(n, knots):
+        th, T, Ys = ca.MX.sym("th", knots), ca.MX.sym("T"), ca.MX.sym("Y", 3, n + 1)
+        t0s = np.arange(n + 1) * dt
+        left = np.floor(t0s / BEAD_KNOT_S + 1e-9).astype(int)
+        cols = ca.vertcat(th[left].T, th[left + 1].T, ca.DM(left * BEAD_KNOT_S).T)
+        out = exact.shooting(stage, np.zeros(3), Ys, cols, ca.DM(t0s).T,
+                             exact.release_steps(n, dt, T), [])
+        g = ca.vertcat(ca.vec(out), Ys[0, -1] - BEAD_END[0], Ys[1, -1] - BEAD_END[1])
+        lo, hi = exact.release_bounds(n, dt)
+        return (ca.vertcat(th, T, ca.vec(Ys)), g, T,
+                np.r_[np.full(knots, -exact.CONTROL_BOX), lo, np.full(3 * (n + 1), -np.inf)],
+                np.r_[np.full(knots, exact.CONTROL_BOX), hi, np.full(3 * (n + 1), np.inf)])
+
+    # Start: the straight line to the end (45°), its time from the constant acceleration.
+    T = float(np.sqrt(2 * np.hypot(*BEAD_END) / (GRAVITY * np.cos(np.pi / 4))))
+    n = int(np.floor(T / dt - 1e-9))
+    th = None
+    for _ in range(12):
+        knots = int(np.floor(n * dt / BEAD_KNOT_S + 1e-9)) + 2
+        th0 = np.full(knots, np.pi / 4) if th is None else np.interp(
+            np.arange(knots) * BEAD_KNOT_S, np.arange(th.size) * BEAD_KNOT_S, th)
+        w, g, obj, lbw, ubw = transcription(n, knots)
+        ys, yk = [], np.zeros(3)
+        for k in range(n + 1):
+            hk = dt if k < n else min(max(T - n * dt, lbw[knots] - n * dt), dt)
+            i = int(np.floor(k * dt / BEAD_KNOT_S + 1e-9))
+            yk = np.array(advance(yk, [th0[i], th0[i + 1], i * BEAD_KNOT_S], k * dt,
+                                  hk)).ravel()
+            ys.append(yk)
+        solver = ca.nlpsol("bead", "ipopt", {"x": w, "f": obj, "g": g},
+                           exact.ipopt_options(exact.STAGE_ITERATIONS))
+        sol = solver(x0=np.r_[th0, min(max(T, lbw[knots]), ubw[knots]), np.ravel(ys)],
+                     lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+        assert solver.stats()["success"], solver.stats()["return_status"]
+        x = np.array(sol["x"]).ravel()
+        th, T = x[:knots], float(x[knots])
+        move = int(T > ubw[knots] - 1e-9) - int(T < lbw[knots] + 1e-9)
+        if not move:
+            break
+        n += move
+    else:
+        pytest.fail("the release step did not settle in 12 rounds")
+    assert abs(T - T_star) <= BEAD_TIME_ATOL, (T, T_star)
+    used = np.arange(knots) * BEAD_KNOT_S <= T  # knots inside the slide
+    assert np.max(np.abs(th[used] - omega * np.arange(knots)[used] * BEAD_KNOT_S)) \
+        <= BEAD_ANGLE_ATOL

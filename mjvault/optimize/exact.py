@@ -530,12 +530,10 @@ class TwoPhase:
         h1, h2 = tb / n1, (T - tb) / n2
         t0s = ca.horzcat(ca.DM(np.arange(n1)).T * h1, tb + ca.DM(np.arange(n2)).T * h2)
         hs = ca.horzcat(ca.repmat(h1, 1, n1), ca.repmat(h2, 1, n2))
-        yprev = ca.horzcat(ca.DM(m.y0), Ys[:, :-1])
         ex_b = m.extras(Ys[:, n1 - 1])
-        out = _map(stage, N, threads)(yprev, Ys, ca.repmat(xn, 1, N), t0s, hs, tb, T,
-                                      ex_b[IEX["chord"]],
-                                      ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T,
-                                      hand_release_Nm, ca.DM(m.p))
+        out = shooting(stage, m.y0, Ys, ca.repmat(xn, 1, N), t0s, hs,
+                       [tb, T, ex_b[IEX["chord"]], ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T,
+                        hand_release_Nm, ca.DM(m.p)], threads)
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.BEND, n1 - 1] = -np.inf  # the bend row against itself
@@ -588,8 +586,6 @@ class Grid:
         N = n + 1
         xn, T, Ys = ca.MX.sym("x", nc), ca.MX.sym("T"), ca.MX.sym("Y", 10, N)
         self.w = ca.vertcat(xn, T, ca.vec(Ys))
-        hs = ca.horzcat(ca.DM(np.full(n, dt)).T, T - n * dt)
-        yprev = ca.horzcat(ca.DM(m.y0), Ys[:, :-1])
 
         def chord(col):
             return m.extras(Ys[:, col])[IEX["chord"]]
@@ -599,8 +595,8 @@ class Grid:
         bb = -(c0 - c1) / dt + a * dt
         tb = ib * dt - bb / (2 * a)
         t0s = np.arange(N) * dt
-        out = _map(stage, N, threads)(yprev, Ys, ctl.stage_columns(xn, t0s), ca.DM(t0s).T,
-                                      hs, tb, T, c1, ca.DM(m.p))
+        out = shooting(stage, m.y0, Ys, ctl.stage_columns(xn, t0s), ca.DM(t0s).T,
+                       release_steps(n, dt, T), [tb, T, c1, ca.DM(m.p)], threads)
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.NARROWED, :ib - 1], HI[k + self.NARROWED, :ib - 1] = -np.inf, np.inf
@@ -609,8 +605,9 @@ class Grid:
         _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0, m.val), b.hand_torque_Nm)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         tail = path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)]
-        self.lbw = np.r_[np.full(nc, -CONTROL_BOX), n * dt + 1e-5, np.full(10 * N, -np.inf)]
-        self.ubw = np.r_[np.full(nc, CONTROL_BOX), (n + 1) * dt, np.full(10 * N, np.inf)]
+        T_lo, T_hi = release_bounds(n, dt)
+        self.lbw = np.r_[np.full(nc, -CONTROL_BOX), T_lo, np.full(10 * N, -np.inf)]
+        self.ubw = np.r_[np.full(nc, CONTROL_BOX), T_hi, np.full(10 * N, np.inf)]
         steps, LO, HI = [ca.vec(out)], [LO.ravel(order="F")], [HI.ravel(order="F")]
         self.fine = fine
         if fine is not None:
@@ -626,10 +623,9 @@ class Grid:
             # one, the torque there then continued from the knots before; the fine vault
             # is a reference for the height, the simulator has the last word)
             nominal = np.arange(Nf) * hf
-            outf = _map(shadow, Nf, threads)(
-                ca.horzcat(ca.DM(m.y0), Yf[:, :-1]), Yf, ctl.stage_columns(xn, nominal),
-                t0f, ca.horzcat(ca.DM(np.full(fine, hf)).T, ca.repmat(hw, 1, K)),
-                ca.DM(m.p))
+            outf = shooting(shadow, m.y0, Yf, ctl.stage_columns(xn, nominal), t0f,
+                            ca.horzcat(ca.DM(np.full(fine, hf)).T, ca.repmat(hw, 1, K)),
+                            [ca.DM(m.p)], threads)
             self.Nf, self.kf = Nf, outf.shape[0]
             LOf, HIf = np.tile(slo[:, None], (1, Nf)), np.tile(shi[:, None], (1, Nf))
             approach = min(Nf - 1, round(APPROACH_S / hf))
@@ -751,6 +747,40 @@ def _map(stage, n, threads):
     return stage.map(n, "thread", threads) if threads > 1 else stage.map(n, "serial")
 
 
+def shooting(stage, y0, Ys, columns, t0s, hs, inputs, threads=1):
+    """A multiple-shooting transcription's steps: the stage (inputs y_prev, y, controls,
+    t0, h, then `inputs`) at each column of the states Ys, from the column before (y0
+    before the first) over a step of hs from t0s, its defect y − step(y_prev) and rows
+    stacked column by column."""
+    import casadi as ca
+
+    yprev = ca.horzcat(ca.DM(y0), Ys[:, :-1])
+    return _map(stage, Ys.shape[1], threads)(yprev, Ys, columns, t0s, hs, *inputs)
+
+
+def release_steps(n, dt, T):
+    """The steps to a release at T: n of dt, then one of T − n dt (`release_bounds`)."""
+    import casadi as ca
+
+    return ca.horzcat(ca.DM(np.full(n, dt)).T, T - n * dt)
+
+
+def release_bounds(n, dt):
+    """The bounds of the release time after n full steps: the last step between 1e-5 s
+    and a whole step."""
+    return n * dt + 1e-5, (n + 1) * dt
+
+
+def ipopt_options(max_iter, warm=False):
+    """IPOPT's options of every solve of the exact method (warm: from multipliers)."""
+    opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
+            "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
+            "ipopt.sb": "yes", "show_eval_warnings": False}
+    if warm:
+        opts.update({f"ipopt.{k}": v for k, v in WARM_START.items()})
+    return opts
+
+
 # --- solving ----------------------------------------------------------------------------
 
 
@@ -802,13 +832,10 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     import casadi as ca
 
     t0 = time.perf_counter()
-    opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
-            "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
-            "ipopt.sb": "yes", "show_eval_warnings": False}
+    opts = ipopt_options(max_iter, warm is not None)
     args = {"x0": w0, "lbx": pb.lbw, "ubx": pb.ubw, "lbg": pb.lbg, "ubg": pb.ubg}
     if warm is not None:
         args["lam_g0"], args["lam_x0"] = warm
-        opts.update({f"ipopt.{k}": v for k, v in WARM_START.items()})
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
     opts["iteration_callback"] = tick
     solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)
