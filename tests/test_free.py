@@ -1,6 +1,9 @@
 """Free controls: piecewise-linear knot torques, compiled and in Python, their local
 support in the multiple-shooting cache, and their transcription's Jacobian."""
 
+import json
+import pathlib
+
 import numpy as np
 import pytest
 from conftest import example_torques
@@ -94,3 +97,26 @@ def test_free_transcription_jacobian_against_central_differences():
         # As for poly6 (test_shooting): the O(h) term of forward differences.
         assert np.max(np.abs(jeq[:, i] - central)) <= 2e-3 * scale
         assert grad[i] == pytest.approx((p.f - m.f) / (2 * h), rel=2e-3, abs=1e-6)
+
+
+# The notes' free-control vault at the sweep point "mass 65 kg at 57.03 J/kg"
+# (docs/notes/sweep-points.md, "The four infeasible points"): its height as the solve
+# and `mjvault simulate` gave it. The simulator is deterministic; 1e-9 m allows the
+# last bits of another compiler's callback.
+MASS65 = pathlib.Path(__file__).parents[1] / "docs" / "notes" / "data"
+MASS65_HEIGHT_M = 7.729263353505496
+
+
+def test_the_65_kg_free_vault_of_the_notes_is_feasible():
+    """Where poly6 found no feasible vault, the stored free-control torques give one,
+    under the benchmark's bounds, at the height the notes report."""
+    from mjvault.io.config import load_scenario
+
+    scenario = load_scenario(MASS65 / "mass65.toml")
+    assert scenario.body_mass_kg == 65.0
+    torques = free.NodeTorques.from_json_dict(
+        json.loads((MASS65 / "mass65-free-torques.json").read_text(encoding="utf-8")))
+    vault = problem.vault(scenario, torques)
+    ev = problem.score(scenario, vault, JOB.bounds)
+    assert vault.pole_released and ev.feasible, ev.max_violation
+    assert abs(ev.height_m - MASS65_HEIGHT_M) <= 1e-9
