@@ -99,24 +99,27 @@ def test_free_transcription_jacobian_against_central_differences():
         assert grad[i] == pytest.approx((p.f - m.f) / (2 * h), rel=2e-3, abs=1e-6)
 
 
-# The notes' free-control vault at the sweep point "mass 65 kg at 57.03 J/kg"
-# (docs/notes/sweep-points.md, "The four infeasible points"): its height as the solve
-# and `mjvault simulate` gave it. The simulator is deterministic; 1e-9 m allows the
-# last bits of another compiler's callback.
-MASS65 = pathlib.Path(__file__).parents[1] / "docs" / "notes" / "data"
-MASS65_HEIGHT_M = 7.729263353505496
+# The notes' free-control vaults at sweep points poly6 leaves infeasible
+# (docs/notes/sweep-points.md, "The four infeasible points"): their heights as the
+# solves and `mjvault simulate` gave them. The simulator is deterministic; 1e-9 m allows
+# the last bits of another compiler's callback.
+NOTES_DATA = pathlib.Path(__file__).parents[1] / "docs" / "notes" / "data"
+FREE_VAULTS = {"mass65": ("body_mass_kg", 65.0, 7.729263353505496),
+               "stiffness2772": ("pole_stiffness_Nm2", 2772.0, 4.95097503482995)}
 
 
-def test_the_65_kg_free_vault_of_the_notes_is_feasible():
+@pytest.mark.parametrize("name", sorted(FREE_VAULTS))
+def test_the_free_vaults_of_the_notes_are_feasible(name):
     """Where poly6 found no feasible vault, the stored free-control torques give one,
     under the benchmark's bounds, at the height the notes report."""
     from mjvault.io.config import load_scenario
 
-    scenario = load_scenario(MASS65 / "mass65.toml")
-    assert scenario.body_mass_kg == 65.0
-    torques = free.NodeTorques.from_json_dict(
-        json.loads((MASS65 / "mass65-free-torques.json").read_text(encoding="utf-8")))
+    field, value, height_m = FREE_VAULTS[name]
+    scenario = load_scenario(NOTES_DATA / f"{name}.toml")
+    assert getattr(scenario, field) == value
+    torques = free.NodeTorques.from_json_dict(json.loads(
+        (NOTES_DATA / f"{name}-free-torques.json").read_text(encoding="utf-8")))
     vault = problem.vault(scenario, torques)
     ev = problem.score(scenario, vault, JOB.bounds)
     assert vault.pole_released and ev.feasible, ev.max_violation
-    assert abs(ev.height_m - MASS65_HEIGHT_M) <= 1e-9
+    assert abs(ev.height_m - height_m) <= 1e-9
