@@ -1048,13 +1048,12 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
 
 def free_space(job, release_time_s: float, step_s: float = free.STEP_S) -> free.FreeSpace:
     """Free controls with knots every step_s (a whole number of the job's steps) up to
-    beyond the latest release grid rounds and then accuracy rounds can move to from
-    release_time_s (a step a round)."""
+    beyond the latest release a grid round can move to from release_time_s."""
     dt = job.scenario.timestep_s
     if abs(step_s / dt - round(step_s / dt)) > 1e-9 or round(step_s / dt) < 1:
         raise ValueError(f"the knot spacing {step_s} s is not a whole number of steps "
                          f"of {dt} s")
-    latest = release_time_s + (GRID_ROUNDS + ACCURACY_ROUNDS + 1) * dt
+    latest = release_time_s + (GRID_ROUNDS + 1) * dt
     return free.FreeSpace(knots=math.ceil(latest / step_s - 1e-9) + 2, step_s=step_s,
                           scales_Nm=problem.node_basis(job).scales_Nm)
 
