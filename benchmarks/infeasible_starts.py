@@ -118,10 +118,8 @@ def follow(task):
     if rec.get("feasible") and rec.get("answer") and "poly6_feasible" not in rec:
         # (the poly6 job's own iteration budget: its stages, as `mjvault optimize` runs them)
         job = point_job(rec["point"], (None, budget[1]), POLY6_JOB_FILE)
-        u = np.reshape(rec["answer"], (3, -1))
-        scales = problem.node_basis(job).scales_Nm
-        knots = free.NodeTorques(rec["knot_step_s"],
-                                 *(tuple(float(v) for v in u[i] * scales[i]) for i in range(3)))
+        knots = free.FreeSpace(len(rec["answer"]) // 3, rec["knot_step_s"],
+                               problem.node_basis(job).scales_Nm).controls(rec["answer"])
         t1 = time.perf_counter()
         rec = rec | poly6_from(job, knots)
         rec["poly6_wall_s"] = time.perf_counter() - t1
