@@ -48,7 +48,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_sweep import POINTS
 
-from mjvault.core.controls import Poly6Torques
 from mjvault.optimize import exact, free, problem
 from mjvault.optimize.job import load_job
 
@@ -74,10 +73,7 @@ def poly6_from(job, knots):
     """The poly6 job's direct answer from the least-squares poly6 fit of free-control
     knots up to a knot past their vault's release (the knots after it move nothing)."""
     release = problem.vault(job.scenario, knots).release_time_s
-    t = np.arange(knots.knots) * knots.step_s
-    keep = t <= release + knots.step_s
-    fit = Poly6Torques(*(tuple(float(c) for c in np.polyfit(t[keep], np.asarray(
-        getattr(knots, j))[keep], 6)) for j in free.JOINTS))
+    fit = free.poly6_fit(knots, until_s=release + knots.step_s)
     out = exact.solve_start(job, problem.node_basis(job).from_torques(fit))
     return {"poly6_feasible": bool(out.feasible), "poly6_height_m": float(out.height_m),
             "poly6_max_violation": float(out.max_violation),

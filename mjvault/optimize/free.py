@@ -164,11 +164,13 @@ class FreeSpace:
                                for j, s in zip(JOINTS, self.scales_Nm)])
 
 
-def poly6_fit(torques: NodeTorques) -> Poly6Torques:
+def poly6_fit(torques: NodeTorques, until_s: float | None = None) -> Poly6Torques:
     """The least-squares poly6 profiles through the knot torques (a start for a poly6
-    solve from a free-control optimum)."""
+    solve from a free-control optimum); with until_s, through the knots up to until_s
+    only (e.g. a knot past the release: the knots after it move nothing)."""
     t = np.arange(torques.knots) * torques.step_s
-    coeffs = [np.polyfit(t, getattr(torques, j), 6) for j in JOINTS]
+    keep = np.ones(t.size, bool) if until_s is None else t <= until_s + 1e-12
+    coeffs = [np.polyfit(t[keep], np.asarray(getattr(torques, j))[keep], 6) for j in JOINTS]
     return Poly6Torques(*(tuple(float(c) for c in row) for row in coeffs))
 
 
