@@ -17,11 +17,17 @@ Where a free-control solve ends feasible, the point's poly6 job is solved from t
 answer too (`exact.solve_start` from the least-squares poly6 fit of its knots up to the
 release, within the job's own iterations; `--no-poly6`: not): a feasible poly6 vault
 there is a feasible result of the point's own job. Results go to --out (JSON, written
-atomically after every solve; a run with the same --out and budget resumes where it
-stopped).
+atomically after every solve; a run with the same --out, controls and budget resumes
+where it stopped).
+
+`--controls poly6` solves the point's poly6 job instead (optimize/benchmark.toml with
+the point's changes; `exact.solve_start` from each start, as `mjvault optimize` solves
+from its search's vault, within the job's own iterations unless --iterations is
+given): the job's own method from many starts rather than from one search.
 
     python benchmarks/infeasible_starts.py --out FILE [--points NAME,NAME]
-        [--starts 20] [--iterations 600] [--seconds 0] [--workers 2] [--no-poly6]
+        [--controls free|poly6] [--starts 20] [--iterations 600] [--seconds 0]
+        [--workers 2] [--no-poly6]
 
 The point "benchmark" (no change) gives the free-control optima from the same starts.
 
@@ -90,15 +96,19 @@ def start_vault(job, x):
 
 
 def solve(task):
-    name, key, x, budget, poly6 = task
-    job = point_job(name, budget)
+    name, key, x, budget, poly6, controls = task
+    job = point_job(name, budget, POLY6_JOB_FILE if controls == "poly6" else JOB_FILE)
     torques, released, height, violation = start_vault(job, x)
-    rec = {"point": name, "start": key, "budget": list(budget), "start_vaults": released,
-           "start_height_m": height, "start_max_violation": violation}
+    rec = {"point": name, "start": key, "controls": controls, "budget": list(budget),
+           "start_vaults": released, "start_height_m": height,
+           "start_max_violation": violation}
     if not released:
         return rec
     t0 = time.perf_counter()
-    out, space = exact.solve_free(job, torques)
+    if controls == "poly6":
+        out, space, poly6 = exact.solve_start(job, x), None, False
+    else:
+        out, space = exact.solve_free(job, torques)
     rec.update({"feasible": bool(out.feasible), "height_m": float(out.height_m),
                 "max_violation": float(out.max_violation), "converged": bool(out.success),
                 "message": out.message, "iterations": int(out.iterations),
@@ -153,7 +163,9 @@ def main():
     parser.add_argument("--out", required=True)
     parser.add_argument("--points", default=DEFAULT_POINTS)
     parser.add_argument("--starts", type=int, default=20)
-    parser.add_argument("--iterations", type=int, default=600)
+    parser.add_argument("--controls", choices=("free", "poly6"), default="free")
+    parser.add_argument("--iterations", type=int, default=None,
+                        help="IPOPT iterations a start (free: 600; poly6: the job's own)")
     parser.add_argument("--seconds", type=float, default=0.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-poly6", action="store_true",
@@ -163,27 +175,33 @@ def main():
     unknown = [n for n in names if n not in CHANGES]
     if unknown:
         parser.error(f"--points: unknown {', '.join(unknown)} (known: {', '.join(CHANGES)})")
-    if args.starts < 1 or args.iterations < 1 or args.workers < 1 or args.seconds < 0:
+    if args.iterations is None and args.controls == "free":
+        args.iterations = 600
+    if (args.starts < 1 or (args.iterations is not None and args.iterations < 1)
+            or args.workers < 1 or args.seconds < 0):
         parser.error("--starts, --iterations and --workers must be positive, --seconds "
                      "zero (no limit) or more")
     budget = (args.iterations, args.seconds)
+    poly6_job = args.controls == "poly6"
     out = pathlib.Path(args.out)
     try:
         records = json.loads(out.read_text(encoding="utf-8")) if out.exists() else []
     except (OSError, ValueError) as exc:
         parser.error(f"--out: cannot read {out}: {exc}")
     # (records without a budget: written before it was recorded, at the budget given)
+    # (and without controls: free controls, the only ones before)
     done = {(r["point"], r["start"]) for r in records
-            if r.get("budget", list(budget)) == list(budget)}
+            if r.get("budget", list(budget)) == list(budget)
+            and r.get("controls", "free") == args.controls}
     starts = json.loads(STARTS_FILE.read_text(encoding="utf-8"))
-    followed = [] if args.no_poly6 else [r for r in records if r.get("feasible")
+    followed = [] if args.no_poly6 or poly6_job else [r for r in records if r.get("feasible")
                                          and "poly6_feasible" not in r]
     records = [r for r in records if r not in followed]
     # Which starts vault at each point is cheap to know (one simulation each): choose the
     # first --starts that do, so the solves can run in any order.
     tasks = []
     for name in names:
-        job = point_job(name, budget)
+        job = point_job(name, budget, POLY6_JOB_FILE if poly6_job else JOB_FILE)
         chosen = 0
         for key, x in starts.items():
             if chosen == args.starts:
@@ -193,9 +211,10 @@ def main():
             if (name, key) in done:
                 continue
             if not vaults:
-                records.append({"point": name, "start": key, "start_vaults": False})
+                records.append({"point": name, "start": key, "controls": args.controls,
+                                "budget": list(budget), "start_vaults": False})
                 continue
-            tasks.append((name, key, x, budget, not args.no_poly6))
+            tasks.append((name, key, x, budget, not args.no_poly6, args.controls))
     # Round robin over the points, so that a stopped run has covered each.
     tasks.sort(key=lambda t: ([k for k in starts].index(t[1]), names.index(t[0])))
     write(out, records)
@@ -214,7 +233,8 @@ def main():
                       f"; poly6 from it: feasible {rec['poly6_feasible']} "
                       f"{rec['poly6_height_m']:.4f} m" if "poly6_feasible" in rec else ""),
                   flush=True)
-    summary(names, records, args.starts)
+    summary(names, [r for r in records if r.get("controls", "free") == args.controls],
+            args.starts)
 
 
 if __name__ == "__main__":
