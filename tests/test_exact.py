@@ -12,7 +12,7 @@ from conftest import example_torques
 
 from mjvault.core.scenario import BENCHMARK
 from mjvault.io.config import ConfigError
-from mjvault.optimize import constraints, exact, problem
+from mjvault.optimize import constraints, exact, free, problem
 from mjvault.optimize.job import Job, Settings, load_job
 
 ca = pytest.importorskip("casadi")
@@ -39,6 +39,11 @@ HERMITE_ATOL = 2e-5
 # chord at release and height 8e-9 and 7e-8 m apart over the example vault; 1e-6 m.
 WINDOW_ATOL = 1e-6
 EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_Nm=200.0)
+# Knots added after a free space's last and IPOPT iterations of the solve with and
+# without them: without the knots fixed, the iterates were 0.09 (knots over their
+# bounds) apart after 10 iterations, the same after 5.
+KNOTS_AFTER = 6
+FEW_ITERATIONS = 10
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -229,6 +234,31 @@ def test_the_exact_settings_leave_other_digests_alone():
     base = Job(settings=Settings(method="direct"))
     assert "direct_derivatives" not in base.identity_dict()["optimizer"]
     assert base.replace_settings(direct_derivatives="exact").digest() != base.digest()
+
+
+def test_free_knots_after_the_release_leave_the_solve_alone(vault):
+    """Knots no step depends on (those after the release step, kept for later rounds)
+    are fixed at their start, so that IPOPT's path is the one without them: more of them
+    leave every iterate of a grid solve the same. (Free variables there moved IPOPT's
+    path through its barrier's average: a free-controls job then ended elsewhere.)"""
+    job, x, result, _ = vault
+    torques = problem.node_basis(job).to_torques(x)
+    answers = []
+    for extra in (0, KNOTS_AFTER):
+        space = exact.free_space(job, result.release_time_s)
+        space = free.FreeSpace(space.knots + extra, space.step_s, space.scales_Nm)
+        u = space.coordinates(torques)
+        m = exact.model(BENCHMARK, exact.Free(space), job.bounds)
+        n, ib, _, T, _ = exact.vault_times(job, space.controls(u))
+        pb = exact.Grid(m, n, ib)
+        assert len(pb.fixed) >= 3 * extra
+        w, _, rec = exact._solve(job, pb, pb.guess(u, T), FEW_ITERATIONS, None, None)
+        assert rec["iterations"] == FEW_ITERATIONS
+        k = space.knots
+        knots = w[:3 * k].reshape(3, k)[:, :space.knots - extra]
+        answers.append((knots, w[3 * k:]))
+    (k0, rest0), (k1, rest1) = answers
+    assert np.array_equal(k0, k1) and np.array_equal(rest0, rest1)
 
 
 def test_a_spent_budget_returns_the_best_stage_so_far(vault):

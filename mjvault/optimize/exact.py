@@ -220,6 +220,10 @@ class Poly6:
     def stage_value(self, u, t0):
         return u
 
+    def used(self, t0s):
+        """The coordinates steps starting at t0s depend on: all."""
+        return np.arange(self.dim)
+
     def controls(self, u):
         return self.basis.to_torques(u)
 
@@ -273,6 +277,12 @@ class Free:
             cols.append(ca.vertcat(u[i], u[k + i], u[2 * k + i], u[i + 1], u[k + i + 1],
                                    u[2 * k + i + 1], i * self.space.step_s))
         return ca.horzcat(*cols)
+
+    def used(self, t0s):
+        """The coordinates steps starting at t0s depend on: the knots about each."""
+        k = self.space.knots
+        i = np.unique([self._knot(t0) for t0 in t0s])
+        return np.unique(np.concatenate([j * k + i + d for j in range(3) for d in (0, 1)]))
 
     def stage_value(self, u, t0):
         i, k = self._knot(t0), self.space.knots
@@ -644,6 +654,11 @@ class Grid:
         self.ubg = np.r_[tuple(HI) + (ubg,)]
         self.f = -height
         self.m, self.n, self.ib, self.k, self.N = m, n, ib, k, N
+        # Coordinates no step depends on (free knots after the release step): fixed at
+        # their start (IPOPT then leaves them out), so that knots kept for later rounds
+        # change nothing IPOPT sees, not even its barrier's average.
+        used = [ctl.used(t0s)] + ([] if fine is None else [ctl.used(nominal)])
+        self.fixed = np.setdiff1d(np.arange(nc), np.concatenate(used))
 
     def guess(self, u, T, Tf=None):
         """The point of the vault of coordinates u released at T (with `fine`, released
@@ -833,7 +848,11 @@ def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
 
     t0 = time.perf_counter()
     opts = ipopt_options(max_iter, warm is not None)
-    args = {"x0": w0, "lbx": pb.lbw, "ubx": pb.ubw, "lbg": pb.lbg, "ubg": pb.ubg}
+    lbx, ubx = pb.lbw.copy(), pb.ubw.copy()
+    fixed = getattr(pb, "fixed", np.zeros(0, dtype=int))
+    lbx[fixed] = ubx[fixed] = np.clip(np.asarray(w0, dtype=float)[fixed], pb.lbw[fixed],
+                                      pb.ubw[fixed])
+    args = {"x0": w0, "lbx": lbx, "ubx": ubx, "lbg": pb.lbg, "ubg": pb.ubg}
     if warm is not None:
         args["lam_g0"], args["lam_x0"] = warm
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
@@ -1048,12 +1067,14 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
 
 def free_space(job, release_time_s: float, step_s: float = free.STEP_S) -> free.FreeSpace:
     """Free controls with knots every step_s (a whole number of the job's steps) up to
-    beyond the latest release a grid round can move to from release_time_s."""
+    beyond the latest release grid rounds and then accuracy rounds can move to from
+    release_time_s (a step a round); a transcription fixes the knots after its release
+    step (`Grid.fixed`)."""
     dt = job.scenario.timestep_s
     if abs(step_s / dt - round(step_s / dt)) > 1e-9 or round(step_s / dt) < 1:
         raise ValueError(f"the knot spacing {step_s} s is not a whole number of steps "
                          f"of {dt} s")
-    latest = release_time_s + (GRID_ROUNDS + 1) * dt
+    latest = release_time_s + (GRID_ROUNDS + ACCURACY_ROUNDS + 1) * dt
     return free.FreeSpace(knots=math.ceil(latest / step_s - 1e-9) + 2, step_s=step_s,
                           scales_Nm=problem.node_basis(job).scales_Nm)
 
