@@ -44,6 +44,9 @@ EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_
 # bounds) apart after 10 iterations, the same after 5.
 KNOTS_AFTER = 6
 FEW_ITERATIONS = 10
+# A poly6's samples at the knots, off the poly6 profiles by `exact.pull_rows`: rounding
+# only (knot values of order 1, rows orthonormal); 1e-10.
+POLY6_SAMPLES_ATOL = 1e-10
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -259,6 +262,38 @@ def test_free_knots_after_the_release_leave_the_solve_alone(vault):
         answers.append((knots, w[3 * k:]))
     (k0, rest0), (k1, rest1) = answers
     assert np.array_equal(k0, k1) and np.array_equal(rest0, rest1)
+
+
+def test_the_pull_rows_measure_the_knots_distance_from_the_poly6_profiles(vault):
+    """`exact.pull_rows`: zero at a poly6's samples; a knot moved by d off them by
+    d·sqrt(1 − h), h its leverage in the least-squares poly6 fit (an independent
+    computation); the knots after the range not in it; and a grid with the rows holds
+    them within ±ε, after all its other rows."""
+    job, x, result, _ = vault
+    space = exact.free_space(job, result.release_time_s)
+    until = result.release_time_s + space.step_s
+    R = exact.pull_rows(space, until)
+    u = space.coordinates(problem.node_basis(job).to_torques(x))
+    assert np.max(np.abs(R @ u)) < POLY6_SAMPLES_ATOL
+    t = np.arange(space.knots) * space.step_s
+    kept = np.flatnonzero(t <= until + 1e-12)
+    A = np.vander(t[kept], 7)
+    hat = A @ np.linalg.pinv(A)
+    for joint, i in ((0, 3), (1, len(kept) // 2), (2, len(kept) - 1)):
+        v = u.copy()
+        v[joint * space.knots + kept[i]] += 0.01
+        assert np.linalg.norm(R @ (v - u)) == pytest.approx(0.01 * np.sqrt(1 - hat[i, i]),
+                                                             rel=1e-9)
+    after = [j * space.knots + k for j in range(3) for k in range(kept[-1] + 1, space.knots)]
+    assert after and not np.any(R[:, after])
+    m = exact.model(BENCHMARK, exact.Free(space), job.bounds)
+    n, ib, _, T, _ = exact.vault_times(job, space.controls(u))
+    v = u + 0.01 * np.sin(np.arange(u.size))
+    pb = exact.Grid(m, n, ib, pull=(R, 0.05))
+    g = np.array(ca.Function("g", [pb.w], [pb.g])(pb.guess(v, T))).ravel()
+    rows = R.shape[0]
+    assert np.allclose(g[-rows:], R @ v, atol=1e-12, rtol=0)
+    assert np.all(pb.lbg[-rows:] == -0.05) and np.all(pb.ubg[-rows:] == 0.05)
 
 
 def test_a_spent_budget_returns_the_best_stage_so_far(vault):

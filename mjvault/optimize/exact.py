@@ -582,11 +582,14 @@ class Grid:
     FINE_DIVISIONS) beside it (nf full fine steps and a window of FINE_WINDOW equal
     ones to its own release, its states and release time variables
     after the grid's), its height within ACCURACY_M of the grid's (`_Solves.accurate`).
+    pull: (R, ε), rows |R u| ≤ ε on the control coordinates u, after all others
+    (`solve_pulled`).
     """
 
     NARROWED, BEND, BELOW_RELEASE = -3, -2, -1  # rows of a stage, from its end
 
-    def __init__(self, m: Model, n: int, ib: int, threads: int = 1, fine: int | None = None):
+    def __init__(self, m: Model, n: int, ib: int, threads: int = 1, fine: int | None = None,
+                 pull=None):
         import casadi as ca
 
         b, dt, ctl = m.bounds, m.dt, m.controls
@@ -648,6 +651,10 @@ class Grid:
             tail += [term_f[0], (height - height_f, -ACCURACY_M, ACCURACY_M)]
             self.lbw = np.r_[self.lbw, fine * hf + 1e-5, np.full(10 * Nf, -np.inf)]
             self.ubw = np.r_[self.ubw, (fine + K) * hf, np.full(10 * Nf, np.inf)]
+        if pull is not None:  # (rows R, ε): |R u| ≤ ε, the continuation of `solve_pulled`
+            rows, eps = pull
+            ru = ca.mtimes(ca.DM(rows), xn)
+            tail += [(ru[i], -eps, eps) for i in range(rows.shape[0])]
         g, lbg, ubg = _stack(tail)
         self.g = ca.vertcat(*steps, g)
         self.lbg = np.r_[tuple(LO) + (lbg,)]
@@ -922,6 +929,7 @@ class _Solves:
         self.left = s.direct_iterations
         self.stages = []
         self.answers = []  # (key, order, coordinates, record)
+        self.pull = None  # the grids' rows |R u| ≤ ε (`Grid`'s pull), where set
 
     def spent(self) -> bool:
         return self.left <= 0 or (self.deadline is not None
@@ -952,7 +960,7 @@ class _Solves:
             for _ in range(GRID_ROUNDS):
                 if self.spent() or not 2 <= ib <= nb - 1:
                     break
-                pb = Grid(m, nb, ib, threads)
+                pb = Grid(m, nb, ib, threads, pull=self.pull)
                 warm = None if before is None else pb.warm(*before)
                 w, g, rec = self.run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
                                      pb.guess(ub, Tb), warm)
@@ -999,7 +1007,7 @@ class _Solves:
         for _ in range(ACCURACY_ROUNDS):
             if self.spent() or not 2 <= ib <= n - 1:
                 break
-            pb = Grid(m, n, ib, threads, fine=nf)
+            pb = Grid(m, n, ib, threads, fine=nf, pull=self.pull)
             warm = None if before is None else pb.warm(*before)
             w, g, rec = self.run(f"accuracy, {n} steps, bend row {ib}, {nf} fine steps", pb,
                                  pb.guess(u, T, Tf), warm)
@@ -1029,14 +1037,16 @@ class _Solves:
                        used, wall, tuple(self.stages))
 
 
-def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
+def solve_start(job, x0, *, on_iteration=None, threads: int = 1, two_phase: bool = True):
     """The exact transcription's answer from the node-basis point x0 (`direct.Outcome`):
     the stages of the module docstring within `direct_iterations` IPOPT iterations in
     all (and `direct_seconds`, where set); of every stage's answer simulated again, the
     one `direct.preference` puts first (feasible, then the highest).
 
     on_iteration: optional callable(1) at every IPOPT iteration. threads: CasADi
-    evaluates the steps of a transcription on this many threads.
+    evaluates the steps of a transcription on this many threads. two_phase: False
+    leaves out the two-phase stages (grid rounds from x0 itself: a start already near a
+    vault of the job's own bounds, which the relaxed narrowing would move off).
     """
     s, b = job.settings, job.bounds
     ctl = Poly6(problem.node_basis(job))
@@ -1049,6 +1059,8 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1):
         hands = [s.direct_relax_hand_Nm] if s.direct_relax_hand_Nm else []
         if s.direct_tighten == "two-phase" or not hands:
             hands.append(b.hand_torque_release_Nm)
+        if not two_phase:
+            hands = []
         for hand in hands:
             if run.spent():
                 return run.outcome()
@@ -1100,3 +1112,75 @@ def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
     except ValueError as exc:
         return run.outcome(str(exc)), space
     return run.outcome(), space
+
+
+# The continuation from free controls into the poly6 subspace (`solve_pulled`): the
+# knots' distance from the poly6 profiles bounded by these fractions of the start's, a
+# free-control solve (grid rounds) each, then the poly6 job solved from the last
+# answer's fit. A fit of a free optimum is no vault near it (the 65 kg point's fits:
+# no vault, and 4.77 m 1.72 outside, from free vaults of 7.72 m); the continuation
+# moves the vault with its torques.
+PULL_FACTORS = (0.5, 0.25, 0.1, 0.03, 0.01)
+
+
+def pull_rows(space: free.FreeSpace, until_s: float) -> np.ndarray:
+    """Rows R, R u the knots up to until_s off the poly6 profiles, joint by joint: the
+    knots' values (over the joint's bound) on an orthonormal basis of what no poly6 takes
+    at the knot times (R u = 0: the knots are a poly6's samples)."""
+    t = np.arange(space.knots) * space.step_s
+    keep = np.flatnonzero(t <= until_s + 1e-12)
+    if keep.size <= 7:
+        raise ValueError(f"{keep.size} knots up to {until_s:.3f} s: a poly6 takes any values")
+    q, _ = np.linalg.qr(np.vander(t[keep], 7), mode="complete")
+    off = q[:, 7:].T  # (knots − 7) × knots
+    R = np.zeros((3 * off.shape[0], space.dim))
+    for j in range(3):
+        R[j * off.shape[0]:(j + 1) * off.shape[0], j * space.knots + keep] = off
+    return R
+
+
+def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, step_s: float = free.STEP_S,
+                 on_iteration=None, threads: int = 1, two_phase: bool = False):
+    """The poly6 job's answer reached from a free-control vault by continuation: free
+    solves under `job` (grid rounds, `Grid`'s pull) with the knots' distance from the
+    poly6 profiles |R u| ≤ factor × the start's (`pull_rows`, the knots up to a knot
+    past the start's release), factor by factor, each from the answer before (its best:
+    feasible first, then the highest); then `solve_start` of poly6_job from the
+    least-squares poly6 fit of the last answer's knots, by grid rounds from it (with
+    two_phase, the two-phase stages first, as a search start's: those moved the 65 kg
+    point's fit off to the vault every poly6 start there reaches). Returns the poly6
+    `direct.Outcome` and one record a factor (the distance allowed and reached, height,
+    feasibility, the answer's knots)."""
+    r = problem.vault(job.scenario, torques)
+    if not r.pole_released:
+        message = f"the start does not complete a vault ({r.stop_reason})"
+        return _Solves(job, None, on_iteration).outcome(message), []
+    space = free_space(job, r.release_time_s, step_s)
+    until = r.release_time_s + space.step_s
+    R = pull_rows(space, until)
+    m = model(job.scenario, Free(space), job.bounds)
+    run = _Solves(job, m, on_iteration)
+    u = space.coordinates(torques)
+    start = float(np.max(np.abs(R @ u)))
+    path = []
+    for factor in factors:
+        if run.spent():
+            break
+        run.pull = (R, factor * start)
+        before = len(run.answers)
+        try:
+            run.grid(u, threads)
+        except ValueError:  # (the knots end before the release)
+            break
+        if len(run.answers) == before:
+            break
+        _, _, u, rec = max(run.answers[before:], key=lambda a: a[:2])
+        path.append({"factor": factor, "allowed": factor * start,
+                     "distance": float(np.max(np.abs(R @ u))), "height_m": rec["height_m"],
+                     "feasible": bool(rec["feasible"]),
+                     "max_violation": float(rec["max_violation"]),
+                     "knot_step_s": space.step_s, "answer": [float(v) for v in u]})
+    fit = free.poly6_fit(space.controls(u), until_s=until)
+    out = solve_start(poly6_job, problem.node_basis(poly6_job).from_torques(fit),
+                      on_iteration=on_iteration, threads=threads, two_phase=two_phase)
+    return out, path
