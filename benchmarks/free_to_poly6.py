@@ -12,7 +12,7 @@ allowed and reached, height, feasible, least violation and knots a step) and the
 answer (its node-basis point, height, feasibility, violation).
 
     python benchmarks/free_to_poly6.py POINT --torques FREE-TORQUES.json --out FILE
-        [--iterations 3000] [--factors 0.5,0.25,0.1,0.03,0.01] [--threads 1]
+        [--iterations 5000] [--factors 0.5,0.1,0.03,0.01,0.003] [--threads 1]
         [--two-phase]
 
 POINT: a point of benchmarks/bench_sweep.py or "benchmark"; FREE-TORQUES.json: free
@@ -40,7 +40,7 @@ def main():
     parser.add_argument("point")
     parser.add_argument("--torques", required=True)
     parser.add_argument("--out", required=True)
-    parser.add_argument("--iterations", type=int, default=3000,
+    parser.add_argument("--iterations", type=int, default=5000,
                         help="IPOPT iterations of the free solves in all")
     parser.add_argument("--factors", default=",".join(str(f) for f in exact.PULL_FACTORS))
     parser.add_argument("--threads", type=int, default=1,

@@ -1117,10 +1117,11 @@ def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
 # The continuation from free controls into the poly6 subspace (`solve_pulled`): the
 # knots' distance from the poly6 profiles bounded by these fractions of the start's, a
 # free-control solve (grid rounds) each, then the poly6 job solved from the last
-# answer's fit. A fit of a free optimum is no vault near it (the 65 kg point's fits:
-# no vault, and 4.77 m 1.72 outside, from free vaults of 7.72 m); the continuation
-# moves the vault with its torques.
-PULL_FACTORS = (0.5, 0.25, 0.1, 0.03, 0.01)
+# answer's fit. A fit of a free optimum is no vault near it (at 65 kg the fits of two
+# 7.72 m free vaults vault to 1.73 m, 4.2 outside); the continuation moves the vault
+# with its torques. (At 2 772 N m² and 65 kg it ended 0.185 and 0.375 outside, where no
+# poly6 start reached a feasible vault either: docs/notes/sweep-points.md.)
+PULL_FACTORS = (0.5, 0.1, 0.03, 0.01, 0.003)
 
 
 def pull_rows(space: free.FreeSpace, until_s: float) -> np.ndarray:
@@ -1150,7 +1151,8 @@ def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, step_s: float
     two_phase, the two-phase stages first, as a search start's: those moved the 65 kg
     point's fit off to the vault every poly6 start there reaches). Returns the poly6
     `direct.Outcome` and one record a factor (the distance allowed and reached, height,
-    feasibility, the answer's knots)."""
+    feasibility, the answer's knots; grid rounds only, so the heights are the job's
+    grid's, unchecked at a finer step)."""
     r = problem.vault(job.scenario, torques)
     if not r.pole_released:
         message = f"the start does not complete a vault ({r.stop_reason})"
