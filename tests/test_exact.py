@@ -255,7 +255,7 @@ def test_free_knots_after_the_release_leave_the_solve_alone(vault):
         n, ib, _, T, _ = exact.vault_times(job, space.controls(u))
         pb = exact.Grid(m, n, ib)
         assert len(pb.fixed) >= 3 * extra
-        w, _, rec = exact._solve(job, pb, pb.guess(u, T), FEW_ITERATIONS, None, None)
+        w, _, rec = exact.solve_ipopt(job, pb, pb.guess(u, T), FEW_ITERATIONS, None, None)
         assert rec["iterations"] == FEW_ITERATIONS
         k = space.knots
         knots = w[:3 * k].reshape(3, k)[:, :space.knots - extra]

@@ -846,7 +846,7 @@ def _ticker(nx, ng, on_iteration, deadline):
     return Tick()
 
 
-def _solve(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
+def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     """IPOPT on a transcription from w0 (warm: its multipliers (lam_g, lam_x) from the
     round before, for a warm start); its answer simulated again and scored. A trial
     point where a function is not a number (the pole table's domain left) makes IPOPT
@@ -938,8 +938,8 @@ class _Solves:
     def run(self, name, pb, w0, warm=None):
         from mjvault.optimize.direct import Stage
 
-        w, g, rec = _solve(self.job, pb, w0, min(STAGE_ITERATIONS, self.left),
-                           self.on_iteration, self.deadline, warm)
+        w, g, rec = solve_ipopt(self.job, pb, w0, min(STAGE_ITERATIONS, self.left),
+                                self.on_iteration, self.deadline, warm)
         self.left -= rec["iterations"]
         self.stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"],
                                  rec["height_m"], rec["feasible"], rec["converged"], (), 0))
