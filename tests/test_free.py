@@ -10,7 +10,7 @@ from conftest import example_torques
 
 from mjvault.core.scenario import BENCHMARK
 from mjvault.core.sim import poleforce
-from mjvault.core.sim.simulator import Simulator
+from mjvault.core.sim.simulator import STEP_CHECK_LEDGER_FRACTION, Simulator
 from mjvault.optimize import direct, free, problem
 from mjvault.optimize.job import Job
 
@@ -123,3 +123,24 @@ def test_the_free_vaults_of_the_notes_are_feasible(name):
     ev = problem.score(scenario, vault, JOB.bounds)
     assert vault.pole_released and ev.feasible, ev.max_violation
     assert abs(ev.height_m - height_m) <= 1e-9
+
+
+# The highest free-control benchmark vault known (docs/notes/sweep-points.md, "The
+# benchmark with free controls from other starts"), as the solve and `mjvault simulate`
+# gave it; 1e-9 m as above.
+HIGHEST_FREE_BENCHMARK_M = 9.629991688638704
+
+
+def test_the_highest_free_benchmark_vault_is_feasible_and_converged_at_the_step():
+    """The stored free vault the notes and RESULTS quote as the free top known (the poly6
+    gap's lower bound): feasible under the benchmark's bounds, at its height, its height
+    moving by under 1 mm and its ledger closing within 0.1 % at a quarter step."""
+    torques = free.NodeTorques.from_json_dict(json.loads(
+        (NOTES_DATA / "benchmark-free-torques.json").read_text(encoding="utf-8")))
+    vault = problem.vault(BENCHMARK, torques)
+    ev = problem.score(BENCHMARK, vault, JOB.bounds)
+    assert vault.pole_released and ev.feasible, ev.max_violation
+    assert abs(ev.height_m - HIGHEST_FREE_BENCHMARK_M) <= 1e-9
+    check = problem.check_step(BENCHMARK, torques)
+    assert abs(check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
+    assert check.residual_fraction < STEP_CHECK_LEDGER_FRACTION
