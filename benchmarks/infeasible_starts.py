@@ -60,6 +60,7 @@ from mjvault.optimize.job import load_job
 STARTS_FILE = ROOT / "docs" / "notes" / "data" / "exact-starts.json"
 JOB_FILE = ROOT / "optimize" / "benchmark_free.toml"
 POLY6_JOB_FILE = ROOT / "optimize" / "benchmark.toml"
+JOB_FILES = {"free": JOB_FILE, "poly6": POLY6_JOB_FILE}  # the job of each control space
 DEFAULT_POINTS = "stiffness_2772,stiffness_3000,mass_60,mass_65"
 CHANGES = {"benchmark": {}} | POINTS
 
@@ -97,7 +98,7 @@ def start_vault(job, x):
 
 def solve(task):
     name, key, x, budget, poly6, controls = task
-    job = point_job(name, budget, POLY6_JOB_FILE if controls == "poly6" else JOB_FILE)
+    job = point_job(name, budget, JOB_FILES[controls])
     torques, released, height, violation = start_vault(job, x)
     rec = {"point": name, "start": key, "controls": controls, "budget": list(budget),
            "start_vaults": released, "start_height_m": height,
@@ -106,7 +107,7 @@ def solve(task):
         return rec
     t0 = time.perf_counter()
     if controls == "poly6":
-        out, space, poly6 = exact.solve_start(job, x), None, False
+        out, space = exact.solve_start(job, x), None
     else:
         out, space = exact.solve_free(job, torques)
     rec.update({"feasible": bool(out.feasible), "height_m": float(out.height_m),
@@ -182,7 +183,6 @@ def main():
         parser.error("--starts, --iterations and --workers must be positive, --seconds "
                      "zero (no limit) or more")
     budget = (args.iterations, args.seconds)
-    poly6_job = args.controls == "poly6"
     out = pathlib.Path(args.out)
     try:
         records = json.loads(out.read_text(encoding="utf-8")) if out.exists() else []
@@ -194,14 +194,14 @@ def main():
             if r.get("budget", list(budget)) == list(budget)
             and r.get("controls", "free") == args.controls}
     starts = json.loads(STARTS_FILE.read_text(encoding="utf-8"))
-    followed = [] if args.no_poly6 or poly6_job else [r for r in records if r.get("feasible")
+    followed = [] if args.no_poly6 or args.controls == "poly6" else [r for r in records if r.get("feasible")
                                          and "poly6_feasible" not in r]
     records = [r for r in records if r not in followed]
     # Which starts vault at each point is cheap to know (one simulation each): choose the
     # first --starts that do, so the solves can run in any order.
     tasks = []
     for name in names:
-        job = point_job(name, budget, POLY6_JOB_FILE if poly6_job else JOB_FILE)
+        job = point_job(name, budget, JOB_FILES[args.controls])
         chosen = 0
         for key, x in starts.items():
             if chosen == args.starts:
@@ -214,7 +214,9 @@ def main():
                 records.append({"point": name, "start": key, "controls": args.controls,
                                 "budget": list(budget), "start_vaults": False})
                 continue
-            tasks.append((name, key, x, budget, not args.no_poly6, args.controls))
+            # (a poly6 follow-up only of free-control answers)
+            tasks.append((name, key, x, budget,
+                          not args.no_poly6 and args.controls == "free", args.controls))
     # Round robin over the points, so that a stopped run has covered each.
     tasks.sort(key=lambda t: ([k for k in starts].index(t[1]), names.index(t[0])))
     write(out, records)

@@ -525,6 +525,7 @@ class TwoPhase:
     hand bound narrows from tb to `hand_release_Nm` at T."""
 
     BEND, BELOW_RELEASE = -2, -1  # rows of a stage, from its end
+    fixed = np.zeros(0, dtype=int)  # (poly6: every step sees every coordinate; `Grid.fixed`)
 
     def __init__(self, m: Model, n1: int, n2: int, hand_release_Nm: float, threads: int = 1):
         import casadi as ca
@@ -856,7 +857,7 @@ def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     t0 = time.perf_counter()
     opts = ipopt_options(max_iter, warm is not None)
     lbx, ubx = pb.lbw.copy(), pb.ubw.copy()
-    fixed = getattr(pb, "fixed", np.zeros(0, dtype=int))
+    fixed = pb.fixed
     lbx[fixed] = ubx[fixed] = np.clip(np.asarray(w0, dtype=float)[fixed], pb.lbw[fixed],
                                       pb.ubw[fixed])
     args = {"x0": w0, "lbx": lbx, "ubx": ubx, "lbg": pb.lbg, "ubg": pb.ubg}
