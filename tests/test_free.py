@@ -144,3 +144,25 @@ def test_the_highest_free_benchmark_vault_is_feasible_and_converged_at_the_step(
     check = problem.check_step(BENCHMARK, torques)
     assert abs(check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
     assert check.residual_fraction < STEP_CHECK_LEDGER_FRACTION
+
+
+def test_the_free_solve_starts_from_the_least_violating_poly6_answer_where_none_is_feasible():
+    # At a point where the poly6 job ends infeasible, free controls may still vault
+    # feasibly (stiffness 2 772 N m², 65 kg): the free phase starts from the direct
+    # answer nearest to feasible, not from nothing.
+    from mjvault.optimize.search import free_start
+    from mjvault.optimize.state import SearchState
+
+    def outcome(x, height, violation):
+        return direct.Outcome(x=x, height_m=height, transcription_height_m=height,
+                              feasible=False, max_violation=violation, defect=0.0,
+                              success=False, message="", iterations=1, wall_s=0.0)
+
+    a, b, c = (np.full(21, v) for v in (0.1, 0.2, 0.3))
+    state = SearchState(digest="")
+    assert free_start(state) is None  # nothing searched: nothing to start from
+    state.direct = (outcome(a, 5.0, 0.3), outcome(None, np.nan, np.inf),
+                    outcome(b, 5.7, 0.19), outcome(c, np.nan, 0.01))  # c: no vault
+    assert free_start(state) is b
+    state.best_feasible_x = c  # a feasible poly6 vault is the start wherever there is one
+    assert free_start(state) is c

@@ -101,7 +101,8 @@ class Settings:
     direct_tighten: str = "grid"
     # The result's control space: "poly6", the thesis' 21 coefficients; "free", torques
     # piecewise linear between knots every free_step_s (a whole number of steps), solved
-    # after the direct phase from its poly6 optimum (mjvault.optimize.exact.solve_free;
+    # after the direct phase from its poly6 optimum (or, where none is feasible, the
+    # direct answer nearest to it: search.free_start; mjvault.optimize.exact.solve_free;
     # needs method = "direct" with direct_derivatives = "exact"). Free controls
     # approximate any poly6 profile to O(free_step_s²), so their optimum says what the
     # poly6 format gives up (up to that); result.json gives both and the gap (`free`).

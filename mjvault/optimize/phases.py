@@ -33,7 +33,7 @@ class Phase(enum.StrEnum):
     CMAES = "cmaes"  # the best screened run continues
     SLSQP = "slsqp"  # the polish, then the choice of the result
     DIRECT = "direct"  # direct multiple shooting from the polish's best results
-    FREE = "free"  # free controls from the direct phase's poly6 optimum
+    FREE = "free"  # free controls from the direct phase's poly6 optimum (`search.free_start`)
     DONE = "done"
 
 

@@ -225,6 +225,21 @@ def direct_starts(settings, state: SearchState) -> list[np.ndarray]:
     return starts
 
 
+def free_start(state: SearchState) -> np.ndarray | None:
+    """The poly6 vault (node-basis point) the free solve starts from: the best feasible
+    one, else the direct answer that misses the constraints least, else the search's
+    best vault. Free controls can do what poly6 does and more, so a point where the
+    poly6 job ends infeasible may still vault feasibly with them
+    (docs/notes/sweep-points.md)."""
+    if state.best_feasible_x is not None:
+        return state.best_feasible_x
+    tried = [(o.max_violation, k, o.x) for k, o in enumerate(state.direct)
+             if o.x is not None and math.isfinite(o.height_m)]
+    if tried:
+        return min(tried, key=lambda entry: entry[:2])[2]
+    return state.run.best_x if state.run is not None else None
+
+
 def penalised(e: problem.Evaluation, penalty_m: float, allowance: float = 0.0) -> float:
     """Objective for CMA-ES: −height + penalty × (Σ max(g, 0) − allowance)⁺ (m; lower is better)."""
     height = e.height_m if math.isfinite(e.height_m) else 0.0
@@ -684,15 +699,16 @@ class _Search:
                       before + max(budget, seen[0]) * per)
 
     def run_free(self) -> None:
-        """Free controls from the best feasible poly6 vault (`exact.solve_free`, on the
-        workers' threads in this process)."""
+        """Free controls from the best poly6 vault (`free_start`; `exact.solve_free`, on
+        the workers' threads in this process)."""
         from mjvault.optimize import exact
 
         job, s, st = self.job, self.job.settings, self.state
-        if st.best_feasible_x is None:  # no feasible poly6 vault to start from
+        x = free_start(st)
+        if x is None:  # no poly6 vault to start from
             return
         before = st.evaluations
-        torques = problem.node_basis(job).to_torques(st.best_feasible_x)
+        torques = problem.node_basis(job).to_torques(x)
         done = [0]
 
         def tick(n):
@@ -705,15 +721,18 @@ class _Search:
         outcome, space = exact.solve_free(job, torques, step_s=s.free_step_s,
                                           on_iteration=tick, threads=s.workers)
         st.evaluations += 1
-        st.free = (outcome, space, st.best_feasible_h)
+        # (the poly6 height nan where no poly6 vault is feasible: no gap)
+        poly6_h = st.best_feasible_h if st.best_feasible_x is not None else math.nan
+        st.free = (outcome, space, poly6_h)
         st.history.append(HistoryRow(
-            phase="free", evaluations=st.evaluations, best_height_m=st.best_feasible_h,
+            phase="free", evaluations=st.evaluations, best_height_m=poly6_h,
             height_m=outcome.height_m if outcome.feasible else math.nan,
             max_violation=outcome.max_violation, wall_s=time.perf_counter() - self.t_start))
         if self.progress is not None:
+            poly6 = "none feasible" if math.isnan(poly6_h) else f"{poly6_h:.3f} m"
             self.tell("free", f"free controls done | {outcome.height_m:.3f} m "
                       f"({'feasible' if outcome.feasible else 'infeasible'}) against poly6 "
-                      f"{st.best_feasible_h:.3f} m", before + max(done[0], FREE_PLAN_ITERATIONS)
+                      f"{poly6}", before + max(done[0], FREE_PLAN_ITERATIONS)
                       * EXACT_ITERATION_VAULTS)
 
     # --- the result ------------------------------------------------------------------
