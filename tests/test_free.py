@@ -166,3 +166,36 @@ def test_the_free_solve_starts_from_the_least_violating_poly6_answer_where_none_
     assert free_start(state) is b
     state.best_feasible_x = c  # a feasible poly6 vault is the start wherever there is one
     assert free_start(state) is c
+
+
+def test_a_free_answer_is_the_result_only_where_its_height_is_converged_at_the_step():
+    """A free solve can end at an optimum of the 10 ms grid: feasible there, metres lower
+    at a quarter step (the stored 9.6513 m answer, 2.35 m lower). The result keeps a free
+    answer only where its step check passes, as every direct answer (`free_answer`);
+    the 9.6300 m vault, converged at the step, is kept."""
+    from mjvault.optimize.search import free_answer
+
+    job = JOB.replace_settings(method="direct", direct_derivatives="exact", controls="free")
+    space_of = {}
+    for name in ("benchmark-free-torques.json", "benchmark-free-grid-optimum-torques.json"):
+        knots = free.NodeTorques.from_json_dict(json.loads(
+            (NOTES_DATA / name).read_text(encoding="utf-8")))
+        space = free.FreeSpace(knots.knots, knots.step_s, problem.node_basis(job).scales_Nm)
+        ev = problem.evaluate(BENCHMARK, knots, job.bounds)
+        assert ev.feasible, (name, ev.max_violation)  # both feasible on the 10 ms grid
+        space_of[name] = (space, space.coordinates(knots), ev.height_m)
+
+    def solve(name, feasible=True):
+        space, x, height = space_of[name]
+        return (direct.Outcome(x=x, height_m=height, transcription_height_m=height,
+                               feasible=feasible, max_violation=0.0, defect=0.0, success=True,
+                               message="", iterations=1, wall_s=0.0), space, 9.1)
+
+    kept = free_answer(job, solve("benchmark-free-torques.json"))
+    assert kept is not None and kept.knots == space_of["benchmark-free-torques.json"][0].knots
+    grid_optimum = solve("benchmark-free-grid-optimum-torques.json")
+    change = problem.check_step(BENCHMARK, grid_optimum[1].controls(grid_optimum[0].x))
+    assert change.height_change_m < -1.0  # the premise: metres lower at a quarter step
+    assert free_answer(job, grid_optimum) is None
+    assert free_answer(job, solve("benchmark-free-torques.json", feasible=False)) is None
+    assert free_answer(job, ()) is None  # no free solve

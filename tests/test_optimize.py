@@ -968,6 +968,42 @@ def test_the_progress_plan_holds_the_direct_solves_iteration_budget(easy_job_fil
     assert res.evaluations >= before[-1].evaluations  # history and result count vaults only
 
 
+def test_the_free_phase_progress_goes_on_from_where_the_direct_phase_ended(easy_job_file,
+                                                                          monkeypatch):
+    """The direct phase's progress counts solver iterations as vaults, the state one vault
+    a solve: the free phase starts its count from the first, never going back."""
+    from mjvault.optimize import direct, exact, search
+    from mjvault.optimize.workers import Workers
+
+    def fake_direct(self, starts, *, on_iterations=None, interval_s=2.0):
+        on_iterations(700)  # over the plan (EXACT_PLAN_ITERATIONS a start)
+        return [direct.Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
+                               "not solved here", 695, 0.0, stages=(None,) * 5)]
+
+    def fake_free(job, torques, *, step_s, on_iteration, threads):
+        for _ in range(10):
+            on_iteration(1)
+        return direct.Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
+                              "not solved here", 10, 0.0), None
+
+    monkeypatch.setattr(Workers, "direct", fake_direct)
+    monkeypatch.setattr(exact, "solve_free", fake_free)
+    job = load_job(easy_job_file).replace_settings(
+        starts=1, method="direct", direct_from="search", direct_starts=1,
+        direct_derivatives="exact", controls="free")
+    seen = []
+    optimize(job, progress=seen.append)
+    phases = [s.phase for s in seen]
+    assert "direct" in phases and "free" in phases
+    direct_end = max(s.evaluations for s in seen if s.phase == "direct")
+    free = [s for s in seen if s.phase == "free"]
+    assert direct_end >= 700 * search.EXACT_ITERATION_VAULTS
+    assert all(s.evaluations >= direct_end for s in free)
+    counts = [s.evaluations for s in seen]
+    assert counts == sorted(counts)  # the progress never goes back
+    assert all(status.evaluations <= status.planned for status in seen)
+
+
 # --- independent searches ----------------------------------------------------------------
 
 def test_further_searches_have_their_own_seeds_the_first_the_jobs():

@@ -370,7 +370,8 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
             "knots": None if space is None else space.knots,
             "step_s": None if space is None else space.step_s,
             "poly6_height_m": poly6_height, "gap_m": outcome.height_m - poly6_height,
-            "chosen": bool(outcome.feasible),
+            # (the result is the free answer where feasible and converged at the step)
+            "chosen": not isinstance(result.torques, Poly6Torques),
             "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}
     if getattr(result, "searches", ()):
         # Each independent search (optimizer.searches > 1): its seed and own result;

@@ -127,7 +127,8 @@ class OptimizeResult:
     # With `searches` > 1: each search's own result, in order (`SearchSummary`).
     searches: tuple = dataclasses.field(default=(), repr=False, compare=False)
     # With controls = "free": (outcome, free.FreeSpace, the poly6 optimum's height) of
-    # the free solve; the result is its answer where that is feasible.
+    # the free solve; the result is its answer where that is feasible and converged at
+    # the step (`free_answer`; then torques is a free.NodeTorques).
     free: tuple = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
@@ -223,6 +224,23 @@ def direct_starts(settings, state: SearchState) -> list[np.ndarray]:
         if len(starts) < settings.direct_starts and slsqp.distinct(x, starts, _DIRECT_DISTINCT):
             starts.append(np.asarray(x, dtype=float))
     return starts
+
+
+def free_answer(job: Job, free_solve: tuple) -> free.NodeTorques | None:
+    """The free solve's knots (`free_solve` = (outcome, space, poly6 height), as in
+    `OptimizeResult.free`) where they are the result: feasible by single shooting and
+    converged at the step (their height moves less than STEP_CHECK_HEIGHT_M at a quarter
+    of it), as every direct answer kept; else None, and the result is the poly6 vault.
+    An optimum of the 10 ms grid can be feasible there and metres lower at a quarter
+    step (docs/notes/sweep-points.md)."""
+    if not free_solve:
+        return None
+    outcome, space = free_solve[0], free_solve[1]
+    if not outcome.feasible or outcome.x is None or space is None:
+        return None
+    knots = space.controls(outcome.x)
+    change = problem.check_step(job.scenario, knots).height_change_m
+    return knots if abs(change) < problem.STEP_CHECK_HEIGHT_M else None
 
 
 def free_start(state: SearchState) -> np.ndarray | None:
@@ -698,6 +716,19 @@ class _Search:
                       f"{heights} m | {levels.levels(outcomes).text()}",
                       before + max(budget, seen[0]) * per)
 
+    def direct_shown(self) -> int:
+        """Where the direct phase's progress ended, at least (`run_direct` counts its
+        solver's iteration callbacks as vaults, one more than the iterations a stage;
+        the state counts one vault a solve): the free phase goes on from there, so the
+        progress never goes back."""
+        s, st = self.job.settings, self.state
+        n = len(st.direct)
+        if not n:
+            return st.evaluations
+        ticks = sum(o.iterations + len(o.stages) for o in st.direct)
+        iterations = max(_direct_plan_iterations(s) * n, ticks)
+        return st.evaluations - n + iterations * _direct_iteration_vaults(s)
+
     def run_free(self) -> None:
         """Free controls from the best poly6 vault (`free_start`; `exact.solve_free`, on
         the workers' threads in this process)."""
@@ -707,7 +738,7 @@ class _Search:
         x = free_start(st)
         if x is None:  # no poly6 vault to start from
             return
-        before = st.evaluations
+        before = self.direct_shown()
         torques = problem.node_basis(job).to_torques(x)
         done = [0]
 
@@ -747,8 +778,9 @@ class _Search:
         else:
             x = basis.from_torques(st.seed_torques or Poly6Torques())
         torques = basis.to_torques(x)
-        if st.free and st.free[0].feasible:
-            torques = st.free[1].controls(st.free[0].x)
+        knots = free_answer(job, st.free)
+        if knots is not None:
+            torques = knots
         vault = problem.vault(job.scenario, torques)
         e = problem.score(job.scenario, vault, job.bounds)
         check = problem.check_step(job.scenario, torques, vault)
