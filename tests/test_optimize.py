@@ -1004,6 +1004,33 @@ def test_the_free_phase_progress_goes_on_from_where_the_direct_phase_ended(easy_
     assert all(status.evaluations <= status.planned for status in seen)
 
 
+def test_the_second_direct_start_is_the_other_tracker_seeds_screen():
+    """With direct_from = "search" the direct starts are the search's best vault, then
+    the best vault of each other screened tracker seed (feasible, else least penalised),
+    then the continued run's candidates: a second start from another region."""
+    from mjvault.optimize.search import direct_starts, screen_vaults
+    from mjvault.optimize.state import Run, SearchState
+
+    first, candidate, feasible, penalised = (np.full(21, v) for v in (0.1, 0.2, 0.3, 0.4))
+    continued = Run(es=None, best_x=first, best_feasible_x=first)
+    other = Run(es=None, best_x=penalised, best_feasible_x=feasible)
+    lost = Run(es=None, best_x=penalised)
+    state = SearchState(digest="", screened=[continued, other], run=continued,
+                        polish_starts=(first, candidate))
+    job = Job().replace_settings(method="direct", direct_from="search", direct_starts=2)
+    settings = job.settings
+    assert [x[0] for x in screen_vaults(state)] == [0.3]  # not the continued run
+    assert [x[0] for x in direct_starts(settings, state)] == [0.1, 0.3]
+    state.screened = [lost, continued]  # a screen without a feasible vault: its best
+    assert [x[0] for x in direct_starts(settings, state)] == [0.1, 0.4]
+    three = job.replace_settings(direct_starts=3).settings
+    assert [x[0] for x in direct_starts(three, state)] == [0.1, 0.4, 0.2]
+    one = job.replace_settings(direct_starts=1).settings
+    assert [x[0] for x in direct_starts(one, state)] == [0.1]  # as before
+    state.screened = [continued]  # one tracker seed: the candidates, as before
+    assert [x[0] for x in direct_starts(settings, state)] == [0.1, 0.2]
+
+
 # --- independent searches ----------------------------------------------------------------
 
 def test_further_searches_have_their_own_seeds_the_first_the_jobs():

@@ -213,12 +213,27 @@ def _direct_iteration_vaults(s) -> int:
     return EXACT_ITERATION_VAULTS if s.direct_derivatives == "exact" else DIRECT_ITERATION_VAULTS
 
 
+def screen_vaults(state: SearchState) -> list[np.ndarray]:
+    """The best vault (feasible, else the least penalised) of each screened tracker seed
+    other than the one continued: the regions the search left, in screening order."""
+    return [r.best_feasible_x if r.best_feasible_x is not None else r.best_x
+            for r in state.screened if r is not state.run]
+
+
 def direct_starts(settings, state: SearchState) -> list[np.ndarray]:
-    """The direct solves' starts: the polish's results (or, with direct_from =
-    "search", the polish's starts) in order, `direct_starts` of them at most, each
-    distinct from those before it by _DIRECT_DISTINCT."""
-    pool = state.polish_starts if settings.direct_from_search else [
-        x for _, x, _ in state.polished]
+    """The direct solves' starts: the polish's results, or, with direct_from =
+    "search", the search's best vault, then the best vault of every other tracker seed's
+    screen (`screen_vaults`), then the continued run's other candidates; in order,
+    `direct_starts` of them at most, each distinct from those before it by
+    _DIRECT_DISTINCT. A search's candidates lie in the region its continued run ended
+    in, and a direct solve from there can end on a lower level (seeds 117 and 120:
+    7.13 and 7.49 m) where one from the other tracker seed's screen reaches the top
+    (9.1092 m from both; docs/notes/direct-method.md, "Seeds 111-120")."""
+    if settings.direct_from_search:
+        first, rest = state.polish_starts[:1], state.polish_starts[1:]
+        pool = [*first, *screen_vaults(state), *rest]
+    else:
+        pool = [x for _, x, _ in state.polished]
     starts: list[np.ndarray] = []
     for x in pool:
         if len(starts) < settings.direct_starts and slsqp.distinct(x, starts, _DIRECT_DISTINCT):
