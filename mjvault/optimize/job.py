@@ -75,9 +75,10 @@ class Settings:
     # depend on the machine's speed: off by default, so that a job is reproducible.
     direct_seconds: float = 0.0
     # Where the direct solves start: "polish", the polish's best distinct results; or
-    # "search", the open-loop search's own starts (its best feasible vault and its
-    # highest distinct candidates, as the polish would start from them), the polish
-    # skipped. docs/notes/direct-method.md ("Where the direct answers come from").
+    # "search", the open-loop search's own starts (its best feasible vault, the best
+    # vault of every other tracker seed's screen, then the continued run's highest
+    # distinct candidates), the polish skipped. docs/notes/direct-method.md ("Where the
+    # direct answers come from", "Seeds 111–120").
     direct_from: str = "polish"
     # Relax and tighten (0: off): each direct solve first solves the job with the hand
     # bound narrowing to this value at release instead of bounds.hand_torque_release_Nm,
