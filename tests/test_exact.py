@@ -341,7 +341,8 @@ def test_the_compiled_steps_are_the_virtual_machines(vault, monkeypatch, tmp_pat
 @pytest.mark.slow
 def test_a_benchmark_search_start_reaches_the_one_optimum():
     """A start of the benchmark search (seed 61's first, 5.2 m infeasible) is taken to
-    the optimum every untuned seed reached (docs/notes/direct-method.md), feasible by
+    the optimum the benchmark job reaches from every seed (docs/notes/direct-method.md;
+    with one direct start, 38 of 40 untuned seeds), feasible by
     single shooting, the transcription and the re-simulation within 1e-8 m."""
     x0 = np.array(json.loads(STARTS.read_text())["seed61-0"])
     job = Job(settings=dataclasses.replace(EXACT, direct_iterations=3000))
