@@ -38,6 +38,9 @@ HERMITE_ATOL = 2e-5
 # fine steps and a shorter one (two RK4 integrations on steps of at most 2.5 ms): its
 # chord at release and height 8e-9 and 7e-8 m apart over the example vault; 1e-6 m.
 WINDOW_ATOL = 1e-6
+# The Hessian from another colouring: the same products summed in another order; the
+# two agreed to 3e-16 of the largest entry on a grid and on an accuracy round's.
+HESSIAN_RTOL = 1e-12
 EXACT = Settings(method="direct", direct_derivatives="exact", direct_relax_hand_Nm=200.0)
 # Knots added after a free space's last and IPOPT iterations of the solve with and
 # without them: without the knots fixed, the iterates were 0.09 (knots over their
@@ -207,6 +210,26 @@ def test_a_grid_with_its_vault_on_the_fine_step_is_both_vaults(vault):
     assert np.count_nonzero(lx) == pb.nc + 1  # controls (one of them 0) T and Tf
     with pytest.raises(ValueError, match="same vaults"):
         exact.Grid(m, n, ib).warm(pb, lam)
+
+
+def test_the_hessian_from_a_star_colouring_is_the_one_casadi_builds(vault):
+    """`exact.hessian` (products on the seeds of `star_coloring2`, each entry read where
+    its colour is alone in its row) against the Hessian of the Lagrangian CasADi builds
+    itself (`ca.hessian`, its own colouring), entry by entry, on a grid at the vault
+    with random multipliers: an entry read from the wrong product would hold the sum of
+    two entries of its row. (On an accuracy round's grid the two agreed as well; CasADi's
+    own colouring of it takes 20 s.)"""
+    job, x, _, m = vault
+    n, ib, _, T, _ = exact.vault_times(job, problem.node_basis(job).to_torques(x))
+    pb = exact.Grid(m, n, ib)
+    w = pb.guess(x, T)
+    lam_g = np.random.default_rng(5).normal(size=pb.g.shape[0])
+    ours = ca.triu(exact.hessian(pb.w, pb.f, pb.g)(w, [], 0.7, lam_g)).full()
+    lam = ca.MX.sym("lam", pb.g.shape[0])
+    theirs = ca.Function("H", [pb.w, lam], [ca.triu(ca.hessian(
+        0.7 * pb.f + ca.dot(lam, pb.g), pb.w)[0])])(w, lam_g).full()
+    assert np.count_nonzero(theirs) > 10 * w.size  # not a diagonal: cross terms read
+    assert np.max(np.abs(ours - theirs)) <= HESSIAN_RTOL * np.max(np.abs(theirs))
 
 
 def test_bend_rows_are_the_nearly_equal_dips_of_the_chord():

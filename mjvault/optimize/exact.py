@@ -847,6 +847,42 @@ def _ticker(nx, ng, on_iteration, deadline):
     return Tick()
 
 
+def hessian(w, f, g):
+    """The Hessian of the Lagrangian σ f + λᵀ g in w as IPOPT's `hess_lag` (inputs x, p,
+    σ, λ; its upper triangle), by forward-over-reverse products on the seeds of a star
+    colouring, each entry read where its colour is alone in its row (the direct
+    recovery of a star colouring, Gebremedhin, Manne & Pothen 2005). What CasADi builds
+    itself with its own colouring (`Sparsity.star_coloring`), which takes 2 s on a
+    grid and 21 s on an accuracy round's (the rows of the control coordinates, which
+    every step sees, are dense): `star_coloring2` gives the same number of colours in
+    0.02–0.3 s (the pattern, propagated through the graph, 0.04 and 1.4 s)."""
+    import casadi as ca
+
+    nx = w.shape[0]
+    sigma, lam, p = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0]), ca.MX.sym("p", 0)
+    grad = ca.gradient(sigma * f + ca.dot(lam, g), w)
+    pattern = ca.Function("grad", [w, sigma, lam], [grad]).sparsity_jac(0, 0)
+    seeds = pattern.star_coloring2()
+    colours = seeds.size2()
+    colour = np.empty(nx, dtype=int)
+    sr, sc = seeds.get_triplet()
+    colour[np.asarray(sr, dtype=int)] = np.asarray(sc, dtype=int)
+    rows, cols = (np.asarray(v, dtype=int) for v in pattern.get_triplet())
+    alone = np.bincount(rows * colours + colour[cols], minlength=nx * colours) == 1
+    upper = rows <= cols
+    i, j = rows[upper], cols[upper]
+    here = alone[i * colours + colour[j]]
+    if not np.all(here | alone[j * colours + colour[i]]):
+        raise RuntimeError("the colouring is not a star colouring")
+    at = np.where(here, i + nx * colour[j], j + nx * colour[i])
+    order = np.lexsort((i, j))  # column by column, as CasADi stores the nonzeros
+    products = ca.vec(ca.jtimes(grad, w, ca.DM(seeds)))
+    upper_sp = ca.Sparsity.triplet(nx, nx, i.tolist(), j.tolist())
+    hess = ca.MX(upper_sp, products[at[order].tolist()])
+    return ca.Function("nlp_hess_l", [w, p, sigma, lam], [hess],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
 def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
     """IPOPT on a transcription from w0 (warm: its multipliers (lam_g, lam_x) from the
     round before, for a warm start); its answer simulated again and scored. A trial
@@ -865,6 +901,7 @@ def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
         args["lam_g0"], args["lam_x0"] = warm
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
     opts["iteration_callback"] = tick
+    opts["hess_lag"] = hessian(pb.w, pb.f, pb.g)
     solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)
     sol = solver(**args)
     w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
