@@ -210,6 +210,19 @@ def test_a_grid_with_its_vault_on_the_fine_step_is_both_vaults(vault):
     assert np.count_nonzero(lx) == pb.nc + 1  # controls (one of them 0) T and Tf
     with pytest.raises(ValueError, match="same vaults"):
         exact.Grid(m, n, ib).warm(pb, lam)
+    # From a grid without the fine vault (an accuracy round from a grid round's answer):
+    # the grid's rows and the rows after them as they were, the fine vault's none.
+    plain = exact.Grid(m, n, ib)
+    gp = plain.g.shape[0]
+    lg, lx = pb.warm(plain, {"lam_g": np.arange(1.0, gp + 1), "lam_x": np.arange(
+        1.0, plain.w.shape[0] + 1)})
+    assert lg.size == g.size and lx.size == w.size
+    assert np.array_equal(lg[:main], np.arange(1.0, main + 1))
+    assert not lg[main:main + pb.kf * pb.Nf].any()
+    tail = lg[main + pb.kf * pb.Nf:]
+    assert np.array_equal(tail[:plain.tail_rows], np.arange(main + 1.0, gp + 1))
+    assert not tail[plain.tail_rows:].any() and tail.size == plain.tail_rows + 2
+    assert np.array_equal(lx[:pb.nc + 1], np.arange(1.0, pb.nc + 2)) and not lx[pb.nc + 1:].any()
 
 
 def test_the_hessian_from_a_star_colouring_is_the_one_casadi_builds(vault):

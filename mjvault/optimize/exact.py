@@ -619,6 +619,7 @@ class Grid:
         _, path0 = m.path(ca.DM(m.y0), ctl.at(xn, 0.0, m.val), b.hand_torque_Nm)
         height, term = m.terminal(m.extras(Ys[:, N - 1]))
         tail = path0[:m.controls_rows] + term + [(a, 1e-6, np.inf)]
+        self.tail_rows = len(tail)  # (a fine vault's two rows and the pull's after them)
         T_lo, T_hi = release_bounds(n, dt)
         self.lbw = np.r_[np.full(nc, -CONTROL_BOX), T_lo, np.full(10 * N, -np.inf)]
         self.ubw = np.r_[np.full(nc, CONTROL_BOX), T_hi, np.full(10 * N, np.inf)]
@@ -650,6 +651,7 @@ class Grid:
             HI.append(HIf.ravel(order="F"))
             height_f, term_f = m.terminal(m.extras(Yf[:, Nf - 1]))
             tail += [term_f[0], (height - height_f, -ACCURACY_M, ACCURACY_M)]
+            self.tail_rows_fine = 2
             self.lbw = np.r_[self.lbw, fine * hf + 1e-5, np.full(10 * Nf, -np.inf)]
             self.ubw = np.r_[self.ubw, (fine + K) * hf, np.full(10 * Nf, np.inf)]
         if pull is not None:  # (rows R, ε): |R u| ≤ ε, the continuation of `solve_pulled`
@@ -690,12 +692,13 @@ class Grid:
 
     def warm(self, before, rec):
         """The multipliers of the answer `rec` of the round `before` (a Grid of the same
-        model, with a vault on the fine step where this has one) on this grid: step j's
-        rows from step j there, the release step's from the release step, a step more
-        repeating the one before the release, the rows after the steps as they were;
-        the states' bounds have none."""
-        if (self.fine is None) != (before.fine is None):
-            raise ValueError("a grid warm-starts from a grid with the same vaults")
+        model, with a vault on the fine step where this has one, or without one) on this
+        grid: step j's rows from step j there, the release step's from the release step,
+        a step more repeating the one before the release, the rows after the steps as
+        they were; the states' bounds have none; a fine vault's rows none where `before`
+        has no fine vault."""
+        if before.fine is not None and self.fine is None:
+            raise ValueError("a grid warm-starts from a grid with the same vaults or fewer")
 
         def steps(old, N):
             if N <= old.shape[0]:
@@ -707,13 +710,19 @@ class Grid:
         main = before.N * before.k
         parts = [steps(lg[:main].reshape(before.N, before.k), self.N)]
         xs = [lx[:self.nc + 1], np.zeros(10 * self.N)]
-        if self.fine is not None:
+        tail = lg[main:]
+        if self.fine is not None and before.fine is None:  # the fine vault's rows: none
+            parts.append(np.zeros(self.Nf * self.kf))
+            xs += [np.zeros(1 + 10 * self.Nf)]
+            tail = np.r_[tail[:before.tail_rows], np.zeros(self.tail_rows_fine),
+                         tail[before.tail_rows:]]
+        elif self.fine is not None:
             shadow = before.Nf * before.kf
             parts.append(steps(lg[main:main + shadow].reshape(before.Nf, before.kf), self.Nf))
-            main += shadow
+            tail = lg[main + shadow:]
             at = before.nc + 1 + 10 * before.N
             xs += [lx[at:at + 1], np.zeros(10 * self.Nf)]
-        return np.r_[tuple(parts) + (lg[main:],)], np.r_[tuple(xs)]
+        return np.r_[tuple(parts) + (tail,)], np.r_[tuple(xs)]
 
     def split(self, w):
         """(control coordinates, release time) of a point."""
@@ -979,6 +988,7 @@ class _Solves:
         w, g, rec = solve_ipopt(self.job, pb, w0, min(STAGE_ITERATIONS, self.left),
                                 self.on_iteration, self.deadline, warm)
         self.left -= rec["iterations"]
+        rec["transcription"] = pb  # (the round its multipliers warm-start next)
         self.stages.append(Stage(name, "ipopt", rec["iterations"], rec["wall_s"],
                                  rec["height_m"], rec["feasible"], rec["converged"], (), 0))
         if rec["released"]:
@@ -1030,10 +1040,15 @@ class _Solves:
         if rec["step_converged"]:
             return
         m, job = self.m, self.job
+        # The first round from the answer's multipliers (its grid's rows; none for the
+        # fine vault's): from IPOPT's own start at the answer it took 49 iterations on
+        # one solve and 500 (its cap, 316 s) on the same solve with a Hessian rounded
+        # otherwise.
+        before = (rec["transcription"], rec) if isinstance(rec["transcription"], Grid) else None
         if start is not None and not abs(rec["step_change_m"]) < ACCURACY_FROM_ANSWER_M:
             vault, ev, step = _judged(job, m.controls.controls(start))
             if vault.pole_released and ev.feasible and abs(step) < problem.STEP_CHECK_HEIGHT_M:
-                u = np.asarray(start, dtype=float)
+                u, before = np.asarray(start, dtype=float), None
         n, ib, _, T, _ = vault_times(job, m.controls.controls(u))
         hf = m.dt / FINE_DIVISIONS
         fine = problem.vault(job.scenario.replace(timestep_s=hf), m.controls.controls(u))
@@ -1041,7 +1056,6 @@ class _Solves:
             return
         Tf = fine.release_time_s
         nf = max(0, math.floor(Tf / hf + 1e-9) - FINE_DIVISIONS)  # the window about Tf
-        before = None
         for _ in range(ACCURACY_ROUNDS):
             if self.spent() or not 2 <= ib <= n - 1:
                 break
