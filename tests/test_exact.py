@@ -348,6 +348,64 @@ def test_a_spent_budget_returns_the_best_stage_so_far(vault):
     assert worse.x is None and "does not complete a vault" in worse.message
 
 
+def test_a_start_begun_and_finished_apart_is_the_start_solved_whole(vault):
+    """`solve_start` is `finish_start` of `begin_start`, the two parts in separate
+    calls (a pool runs them in any worker); a start finished as dropped keeps its
+    two-phase answer, stages and iterations, its message naming why."""
+    job, x, _, _ = vault
+    few = job.replace_settings(direct_iterations=2 * FEW_ITERATIONS)
+    whole = exact.solve_start(few, x)
+    begun = exact.begin_start(few, x)
+    assert begun.ended is None and np.isfinite(begun.height_m)
+    assert [st.name for st in begun.stages] == ["two-phase, hand to 200 N m"]
+    apart = exact.finish_start(few, begun)
+    assert apart.height_m == whole.height_m and np.array_equal(apart.x, whole.x)
+    assert [st.iterations for st in apart.stages] == [st.iterations for st in whole.stages]
+    stopped = exact.finish_start(few, begun, dropped="dropped: a reason")
+    assert stopped.message.startswith("dropped: a reason (its answer: ")
+    assert stopped.stages == tuple(begun.stages)
+    assert stopped.height_m == begun.height_m
+    assert stopped.iterations == few.settings.direct_iterations - begun.left
+    assert stopped.wall_s >= begun.spent_s
+    nowhere = exact.begin_start(few, np.full(21, -2.0))
+    assert "does not complete a vault" in nowhere.ended
+    assert "does not complete a vault" in exact.finish_start(few, nowhere).message
+
+
+def _begun(height, x):
+    return exact.Begun(np.zeros(21), np.asarray(x, dtype=float), height, 100, 1.0, [], [])
+
+
+def test_the_direct_phase_drops_starts_far_below_or_at_another_starts_answer():
+    """`exact.dropped`: a start more than DROP_BELOW below the highest two-phase answer
+    goes no further, as does one at an answer of a start before it (height and
+    coordinates both within their tolerances); one just inside either keeps going, as
+    does a start without a two-phase answer, which is no one's top either."""
+    x = np.linspace(-1.0, 1.0, 21)
+    top = 9.1
+    far = top * (1 - exact.DROP_BELOW) - 1e-3
+    near = top * (1 - exact.DROP_BELOW) + 1e-3
+    out = exact.dropped([_begun(near, x + 1.0), _begun(top, x), _begun(far, x - 1.0),
+                         _begun(float("nan"), x)])
+    assert out[0] is None and out[1] is None and out[3] is None
+    assert "below start 2's 9.1000 m" in out[2]
+    same = top * (1 - 0.5 * exact.SAME_HEIGHT)
+    moved = x.copy()
+    moved[4] += 0.5 * exact.SAME_COORDINATES
+    apart = x.copy()
+    apart[4] += 2 * exact.SAME_COORDINATES
+    out = exact.dropped([_begun(top, x), _begun(same, moved), _begun(same, apart),
+                         _begun(top * (1 - 2 * exact.SAME_HEIGHT), moved)])
+    assert out[0] is None and "the answer of start 1" in out[1]
+    assert out[2] is None and out[3] is None
+    # (a start is no duplicate of one that goes no further itself)
+    out = exact.dropped([_begun(top, x + 1.0), _begun(far, x), _begun(far, x)])
+    assert out[0] is None and "below" in out[1] and "below" in out[2]
+    assert exact.dropped([_begun(top, x), _begun(float("nan"), x)]) == [None, None]
+    ended = dataclasses.replace(_begun(top, x), ended="the start does not complete a vault")
+    assert exact.dropped([ended, _begun(far, x)]) == [None, None]
+
+
 @pytest.mark.slow
 def test_the_compiled_steps_are_the_virtual_machines(vault, monkeypatch, tmp_path):
     """The steps compiled to C (`exact._compiled`, into a fresh cache) give the grid

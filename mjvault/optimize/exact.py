@@ -102,6 +102,20 @@ APPROACH_S = 0.02
 # little. No contraction into fused multiply-adds, as in the simulator's callback.
 COMPILE_FLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 COMPILE_TIMEOUT_S = 900.0
+# The direct phase's starts after their two-phase stages (`dropped`): one whose answer
+# lies more than DROP_BELOW below the highest start's goes no further (the other
+# worker's core then serves the starts that go on). The largest rise of a start's final
+# answer over its two-phase answer measured is 5.2 % (seed 117: 6.776 to 7.129 m); the
+# starts that ended on a low level after a top start's two-phase answer were 25-26 %
+# below it there (seeds 131 and 146: 6.80 and 6.72 m against 9.10 m), and took 151 and
+# 587 s where the top start took 64 and 105 (docs/notes/direct-method.md).
+DROP_BELOW = 0.10
+# A start whose two-phase answer is one a start before it reached (heights within
+# SAME_HEIGHT of each other, relative; node coordinates, over their bounds, within
+# SAME_COORDINATES) goes no further either: from there the two went through the same
+# grid rounds to the same answer (notes).
+SAME_HEIGHT = 1e-4
+SAME_COORDINATES = 0.05
 # A grid round after the first starts from the multipliers of the round before (mapped
 # step by step onto its grid, `Grid.warm`), with a small barrier: from the first
 # untuned start this took the rounds after the first from 303 to 123 iterations, to the
@@ -1074,7 +1088,9 @@ class _Solves:
                 break
             n, ib, nf = n_next, ib_next, nf_next
 
-    def outcome(self, message=None):
+    def outcome(self, message=None, dropped=None):
+        """The start's Outcome: its best answer (message: why there is none, if there is
+        none; dropped: why the start went no further, its message then)."""
         from mjvault.optimize.direct import Outcome
 
         wall = time.perf_counter() - self.began
@@ -1084,8 +1100,9 @@ class _Solves:
                            message or "no stage ended in a vault", used, wall,
                            tuple(self.stages))
         _, _, x, rec = max(self.answers, key=lambda a: a[:2])
+        status = rec["status"] if dropped is None else f"{dropped} (its answer: {rec['status']})"
         return Outcome(x, rec["height_m"], rec["transcription_height_m"], rec["feasible"],
-                       rec["max_violation"], rec["defect"], rec["converged"], rec["status"],
+                       rec["max_violation"], rec["defect"], rec["converged"], status,
                        used, wall, tuple(self.stages))
 
 
@@ -1096,17 +1113,45 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1, two_phase: bool
     one `direct.preference` puts first (feasible, then the highest).
 
     on_iteration: optional callable(1) at every IPOPT iteration. threads: CasADi
-    evaluates the steps of a transcription on this many threads. two_phase: False
-    leaves out the two-phase stages (grid rounds from x0 itself: a start already near a
-    vault of the job's own bounds, which the relaxed narrowing would move off).
+    evaluates the steps of a transcription on this many threads (the answer does not
+    depend on how many). two_phase: False leaves out the two-phase stages (grid rounds
+    from x0 itself: a start already near a vault of the job's own bounds, which the
+    relaxed narrowing would move off).
+
+    The same as `finish_start` of `begin_start`, which the direct phase runs apart so
+    that it can compare its starts between the two (`dropped`).
     """
+    begun = begin_start(job, x0, on_iteration=on_iteration, threads=threads,
+                        two_phase=two_phase)
+    return finish_start(job, begun, on_iteration=on_iteration, threads=threads)
+
+
+@dataclasses.dataclass
+class Begun:
+    """A start after its two-phase stages (`begin_start`): what `finish_start` goes on
+    from, in this process or another (numbers only: no CasADi objects)."""
+
+    x0: np.ndarray  # the start
+    x: np.ndarray  # the coordinates the grid rounds start from
+    height_m: float  # the last two-phase answer's, by single shooting (nan: none)
+    left: int  # IPOPT iterations left
+    spent_s: float
+    stages: list
+    answers: list  # as `_Solves.answers`, their records without the transcription
+    ended: str | None = None  # why the start ends here (it does not vault), if it does
+
+
+def begin_start(job, x0, *, on_iteration=None, threads: int = 1,
+                two_phase: bool = True) -> Begun:
+    """The two-phase stages of `solve_start` from x0."""
     s, b = job.settings, job.bounds
     ctl = Poly6(problem.node_basis(job))
     m = model(job.scenario, ctl, b)
     dt = m.dt
     run = _Solves(job, m, on_iteration)
+    x = np.asarray(x0, dtype=float)
+    height, ended = math.nan, None
     try:
-        x = np.asarray(x0, dtype=float)
         _, _, tb, T, _ = vault_times(job, ctl.controls(x))
         hands = [s.direct_relax_hand_Nm] if s.direct_relax_hand_Nm else []
         if s.direct_tighten == "two-phase" or not hands:
@@ -1115,18 +1160,74 @@ def solve_start(job, x0, *, on_iteration=None, threads: int = 1, two_phase: bool
             hands = []
         for hand in hands:
             if run.spent():
-                return run.outcome()
+                break
             pb = TwoPhase(m, max(PHASE_MIN_STEPS, round(tb / dt)),
                           max(PHASE_MIN_STEPS, round((T - tb) / dt)), hand, threads)
             w, _, rec = run.run(f"two-phase, hand to {hand:g} N m", pb, pb.guess(x, tb, T))
             if rec["released"]:
                 x = w[:21]
                 tb, T = pb.times(w)
-        run.grid(x, threads)
-        run.accurate(threads, start=x0)
+                height = rec["height_m"]
+    except ValueError as exc:  # the start does not vault
+        ended = str(exc)
+    answers = [(key, order, u, {**rec, "transcription": None})
+               for key, order, u, rec in run.answers]
+    return Begun(np.asarray(x0, dtype=float), np.asarray(x, dtype=float), height, run.left,
+                 time.perf_counter() - run.began, run.stages, answers, ended)
+
+
+def finish_start(job, begun: Begun, *, on_iteration=None, threads: int = 1,
+                 dropped: str | None = None):
+    """The grid and accuracy rounds of `solve_start` after `begin_start` (`direct.Outcome`);
+    dropped: the reason the start goes no further (`dropped`), its outcome then the best
+    of its answers so far with that message."""
+    ends = begun.ended is not None or dropped is not None
+    m = None if ends else model(job.scenario, Poly6(problem.node_basis(job)), job.bounds)
+    run = _Solves(job, m, on_iteration)
+    run.began -= begun.spent_s
+    if run.deadline is not None:
+        run.deadline -= begun.spent_s
+    run.left, run.stages, run.answers = begun.left, list(begun.stages), list(begun.answers)
+    if ends:
+        return run.outcome(begun.ended or dropped, dropped=dropped)
+    try:
+        if not run.spent():
+            run.grid(begun.x, threads)
+            run.accurate(threads, start=begun.x0)
     except ValueError as exc:  # the start does not vault
         return run.outcome(str(exc))
     return run.outcome()
+
+
+def dropped(begun: list[Begun]) -> list[str | None]:
+    """Which starts of one direct phase go no further than their two-phase stages, and
+    why (None: the start goes on): a start whose two-phase answer lies more than
+    DROP_BELOW below the highest start's, or that is the answer of a start before it
+    (heights within SAME_HEIGHT of each other, coordinates within SAME_COORDINATES).
+    Decided on the answers alone, so that the result does not depend on which start
+    finished first or on how many workers ran them."""
+    out: list[str | None] = [None] * len(begun)
+    heights = [bg.height_m if bg.ended is None else math.nan for bg in begun]
+    finite = [h for h in heights if math.isfinite(h)]
+    if len(finite) < 2:
+        return out
+    top = max(finite)
+    k_top = heights.index(top)
+    for k, h in enumerate(heights):
+        if not math.isfinite(h):
+            continue
+        if h < top * (1 - DROP_BELOW):
+            out[k] = (f"dropped after the two-phase stage: {h:.4f} m, more than "
+                      f"{100 * DROP_BELOW:g} % below start {k_top + 1}'s {top:.4f} m")
+            continue
+        for j in range(k):
+            if out[j] is None and math.isfinite(heights[j]) \
+                    and abs(h - heights[j]) <= SAME_HEIGHT * heights[j] \
+                    and np.max(np.abs(begun[k].x - begun[j].x)) <= SAME_COORDINATES:
+                out[k] = (f"dropped after the two-phase stage: the answer of start {j + 1} "
+                          f"({h:.4f} m, coordinates within {SAME_COORDINATES:g})")
+                break
+    return out
 
 
 def free_space(job, release_time_s: float, step_s: float = free.STEP_S) -> free.FreeSpace:

@@ -69,6 +69,20 @@ def _direct_in_worker(x0) -> direct.Outcome:
     return direct.solve_start(_JOB, x0, on_iteration=_count_vaults)
 
 
+def _begin_in_worker(task):
+    from mjvault.optimize import exact
+
+    x0, threads = task
+    return exact.begin_start(_JOB, x0, on_iteration=_count_vaults, threads=threads)
+
+
+def _finish_in_worker(task) -> direct.Outcome:
+    from mjvault.optimize import exact
+
+    begun, threads = task
+    return exact.finish_start(_JOB, begun, on_iteration=_count_vaults, threads=threads)
+
+
 class Workers:
     """`job.settings.workers` processes (none for one: everything runs here)."""
 
@@ -124,21 +138,58 @@ class Workers:
     def direct(self, starts, *, on_iterations=None, interval_s: float = 2.0) -> list[direct.Outcome]:
         """`direct.solve_start` of each start, one start per worker at a time.
 
+        With exact derivatives, in two parts: every start's two-phase stages
+        (`exact.begin_start`), then the rest (`exact.finish_start`) of the starts
+        `exact.dropped` keeps, the workers' cores shared among them (CasADi's threads:
+        the answers do not depend on how many).
+
         on_iterations: optional callable(total) told, at least every `interval_s`, how
         many solver iterations the solves have made so far.
         """
+        starts = list(starts)
+        done = [0]
+
+        def count(n):
+            done[0] += n
+            if on_iterations is not None:
+                on_iterations(done[0])
+
+        if self.pool is not None:
+            with self._vaults.get_lock():
+                self._vaults.value = 0
+        if self.job.settings.direct_derivatives != "exact":
+            if self.pool is None:
+                return [direct.solve_start(self.job, x, on_iteration=count) for x in starts]
+            return self._map(_direct_in_worker, starts, on_iterations, interval_s)
+        from mjvault.optimize import exact
+
+        cores = max(1, self.job.settings.workers)
+        threads = max(1, cores // max(1, len(starts)))
         if self.pool is None:
-            done = [0]
+            begun = [exact.begin_start(self.job, x, on_iteration=count, threads=threads)
+                     for x in starts]
+        else:
+            begun = self._map(_begin_in_worker, [(x, threads) for x in starts],
+                              on_iterations, interval_s)
+        drops = exact.dropped(begun)
+        going = [k for k, why in enumerate(drops) if why is None]
+        threads = max(1, cores // max(1, len(going)))
+        if self.pool is None:
+            finished = [exact.finish_start(self.job, begun[k], on_iteration=count,
+                                           threads=threads) for k in going]
+        else:
+            finished = self._map(_finish_in_worker, [(begun[k], threads) for k in going],
+                                 on_iterations, interval_s)
+        out = [exact.finish_start(self.job, bg, dropped=why) if why is not None else None
+               for bg, why in zip(begun, drops)]
+        for k, o in zip(going, finished):
+            out[k] = o
+        return out
 
-            def count(n):
-                done[0] += n
-                if on_iterations is not None:
-                    on_iterations(done[0])
-
-            return [direct.solve_start(self.job, x, on_iteration=count) for x in starts]
-        with self._vaults.get_lock():
-            self._vaults.value = 0
-        pending = self.pool.map_async(_direct_in_worker, list(starts), chunksize=1)
+    def _map(self, fn, tasks, on_iterations, interval_s):
+        """fn of each task on the pool, one task per worker at a time, telling
+        on_iterations the shared count at least every interval_s."""
+        pending = self.pool.map_async(fn, tasks, chunksize=1)
         while not pending.ready():
             pending.wait(interval_s)
             if on_iterations is not None:
