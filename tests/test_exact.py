@@ -245,6 +245,42 @@ def test_the_hessian_from_a_star_colouring_is_the_one_casadi_builds(vault):
     assert np.max(np.abs(ours - theirs)) <= HESSIAN_RTOL * np.max(np.abs(theirs))
 
 
+def test_the_hessian_summed_from_the_steps_is_the_coloured_one(vault):
+    """`exact.block_hessian` (each step's dense pieces, Σ J_kᵀ H_k J_k, and the
+    colouring of what is left) against `exact.hessian` (the colouring of the whole
+    graph, itself checked against CasADi's above), entry by entry with random
+    multipliers, on every transcription the method solves: a grid, a grid with its
+    vault on the fine step (a short one: the Hessian does not ask for a vault), the
+    two-phase transcription and a grid of free controls. A piece's number left out of
+    z, or a second-order term of z(w) left out of the colouring (the release step's
+    torques, the narrowing's numbers, the two-phase's times), shows as a wrong entry."""
+    job, x, result, m = vault
+    torques = problem.node_basis(job).to_torques(x)
+    n, ib, tb, T, _ = exact.vault_times(job, torques)
+    space = exact.free_space(job, result.release_time_s)
+    u = space.coordinates(torques)
+    mf = exact.model(BENCHMARK, exact.Free(space), job.bounds)
+    nu, ibu, _, Tu, _ = exact.vault_times(job, space.controls(u))
+    fine = exact.Grid(m, n, ib, fine=8)
+    two = exact.TwoPhase(m, round(tb / m.dt), round((T - tb) / m.dt), 200.0)
+    free_grid = exact.Grid(mf, nu, ibu)
+    Tf = fine.lbw[-10 * fine.Nf - 1] + 1e-3
+    cases = [(exact.Grid(m, n, ib), lambda pb: pb.guess(x, T)),
+             (fine, lambda pb: pb.guess(x, T, Tf)),
+             (two, lambda pb: pb.guess(x, tb, T)),
+             (free_grid, lambda pb: pb.guess(u, Tu))]
+    rng = np.random.default_rng(7)
+    for pb, guess in cases:
+        w = guess(pb)
+        assert np.all(np.isfinite(w))
+        lam_g = rng.normal(size=pb.g.shape[0])
+        ours = exact.block_hessian(pb)(w, [], 0.7, lam_g).full()
+        theirs = exact.hessian(pb.w, pb.f, pb.g)(w, [], 0.7, lam_g).full()
+        assert np.count_nonzero(theirs) > 10 * w.size
+        assert np.max(np.abs(np.triu(ours) - np.triu(theirs))) <= \
+            HESSIAN_RTOL * np.max(np.abs(theirs)), type(pb).__name__
+
+
 def test_bend_rows_are_the_nearly_equal_dips_of_the_chord():
     chord = np.array([4.3, 4.0, 3.5, 3.1000, 3.2, 3.3, 3.1005, 3.4, 3.9, 4.3])
     assert exact.bend_rows(chord, 1e-3) == [3, 6]

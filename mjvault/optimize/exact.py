@@ -330,6 +330,7 @@ class Model:
         self._stages = {}
         y, xs = ca.SX.sym("y", 10), ca.SX.sym("x", controls.stage_dim)
         t0, h = ca.SX.sym("t0"), ca.SX.sym("h")
+        self.tq = ca.Function("tq", [xs, t0, self.psym], [controls.torque(xs, t0, self.sym)])
         self.step = ca.Function("step", [y, xs, t0, h, self.psym], [rk4_step(
             lambda t, yy: self.F(yy, controls.torque(xs, t, self.sym), self.psym), t0, y, h)])
 
@@ -353,35 +354,87 @@ class Model:
     def _build_stage(self, kind):
         import casadi as ca
 
-        ctl, P, p = self.controls, self.sym, self.psym
+        ctl, p = self.controls, self.psym
         yp, y, xs = ca.SX.sym("yp", 10), ca.SX.sym("y", 10), ca.SX.sym("x", ctl.stage_dim)
         t0, h, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("t0", "h", "tb", "T", "cb"))
         t = t0 + h
-        tau = ctl.torque(xs, t, P)
+        tau = ctl.torque(xs, t, self.sym)
         defects = [(e, 0, 0) for e in ca.vertsplit(y - self.step(yp, xs, t0, h, p))]
+        consts = [ca.SX.sym("is2"), ca.SX.sym("hr")] if kind == "two_phase" else []
+        rows = defects + self._rows(kind, yp, y, tau, t, h, tbs, Ts, cbs, *consts)
+        inputs = {"shadow": [yp, y, xs, t0, h],
+                  "grid": [yp, y, xs, t0, h, tbs, Ts, cbs]}.get(
+                      kind, [yp, y, xs, t0, h, tbs, Ts, cbs, *consts])
+        g, lo, hi = _stack(rows)
+        return ca.Function(f"mjv_{kind}", [*inputs, p], [g]), lo, hi
+
+    def _rows(self, kind, yp, y, tau, t, h, tbs, Ts, cbs, is2=None, hr=None):
+        """A stage's rows after its defect (`stage`), of the torques tau at the step's end
+        t."""
+        P, p = self.sym, self.psym
         if kind == "shadow":
             ex0, ex1 = self.EX(yp, tau, p), self.EX(y, tau, p)  # chord and rate: no τ in them
             c0, c1 = ex0[IEX["chord"]], ex1[IEX["chord"]]
             middle = (c0 + c1) / 2 + h * (ex0[IEX["chord_rate"]] - ex1[IEX["chord_rate"]]) / 8
-            rows = defects + [(c1 - P.release, -np.inf, -TOUCH_MARGIN_M),
-                              (middle - P.release, -np.inf, -TOUCH_MARGIN_M)]
-            inputs = [yp, y, xs, t0, h]
-        elif kind == "grid":
+            return [(c1 - P.release, -np.inf, -TOUCH_MARGIN_M),
+                    (middle - P.release, -np.inf, -TOUCH_MARGIN_M)]
+        if kind == "grid":
             ex, path = self.path(y, tau, P.hand, symbolic=True)
             narrowed = P.hand + (t - tbs) / (Ts - tbs) * (P.hand_release - P.hand)
-            rows = defects + path + [
+            return path + [
                 (tau[0] / narrowed, -1, 1), (ex[IEX["chord"]] - cbs, 0, np.inf),
                 (ex[IEX["chord"]] - P.release, -np.inf, -RELEASE_MARGIN_M)]
-            inputs = [yp, y, xs, t0, h, tbs, Ts, cbs]
+        ex, path = self.path(y, tau, P.hand + is2 * (t - tbs) / (Ts - tbs) * (hr - P.hand),
+                             symbolic=True)
+        return path + [(ex[IEX["chord"]] - cbs, 0, np.inf),
+                       (ex[IEX["chord"]] - P.release, -np.inf, 0)]
+
+    def block(self, kind):
+        """The Hessian's pieces of a stage (`block_hessian`): functions (z, λ, c, p) →
+        (the Hessian in z of λᵀ piece(z), its gradient) of its defect ("defect") and of
+        its other rows (kind), each piece a function of a few numbers z a step (the
+        defect of the state before, the torques at the step's three RK4 times and the
+        step; the rows of the state, the torques and time at the step's end and the
+        numbers of the narrowing; the fine vault's rows of the two states and the step);
+        c: a step's constants (the two-phase's phase and release hand bound). Built and
+        compiled once."""
+        key = ("block", kind)
+        if key not in self._stages:
+            self._stages[key] = self._build_block(kind)
+        return self._stages[key]
+
+    def _build_block(self, kind):
+        import casadi as ca
+
+        p = self.psym
+        yp, y = ca.SX.sym("yp", 10), ca.SX.sym("y", 10)
+        tau = ca.SX.sym("tau", 9)
+        h, t, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("h", "t", "tb", "T", "cb"))
+        consts = []
+        if kind == "defect":
+            ta, tb_, tc = tau[0:3], tau[3:6], tau[6:9]
+            k1 = self.F(yp, ta, p)
+            k2 = self.F(yp + 0.5 * h * k1, tb_, p)
+            k3 = self.F(yp + 0.5 * h * k2, tb_, p)
+            k4 = self.F(yp + h * k3, tc, p)
+            out = -(yp + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))  # (the defect's part)
+            z = ca.vertcat(yp, tau, h)
+        elif kind == "shadow":
+            out = _stack(self._rows(kind, yp, y, ca.SX.zeros(3), None, h, None, None, None))[0]
+            z = ca.vertcat(yp, y, h)
         else:
-            is2, hr = ca.SX.sym("is2"), ca.SX.sym("hr")
-            ex, path = self.path(y, tau, P.hand + is2 * (t - tbs) / (Ts - tbs) * (hr - P.hand),
-                                 symbolic=True)
-            rows = defects + path + [(ex[IEX["chord"]] - cbs, 0, np.inf),
-                                     (ex[IEX["chord"]] - P.release, -np.inf, 0)]
-            inputs = [yp, y, xs, t0, h, tbs, Ts, cbs, is2, hr]
-        g, lo, hi = _stack(rows)
-        return ca.Function(f"mjv_{kind}", [*inputs, p], [g]), lo, hi
+            tc = ca.SX.sym("tc", 3)
+            consts = [ca.SX.sym("is2"), ca.SX.sym("hr")] if kind == "two_phase" else []
+            out = _stack(self._rows(kind, None, y, tc, t, None, tbs, Ts, cbs, *consts))[0]
+            z = ca.vertcat(y, tc, t, tbs, Ts, cbs)
+        cs = ca.vertcat(*consts) if consts else ca.SX(0, 1)
+        fn = _compiled(ca.Function(f"mjv_block_{kind}", [z, cs, p], [out]))
+        Z = ca.MX.sym("z", z.shape[0])
+        lam = ca.MX.sym("lam", out.shape[0])
+        c = ca.MX.sym("c", len(consts))
+        P = ca.MX.sym("p", p.shape[0])
+        H, grad = ca.hessian(ca.dot(lam, fn(Z, c, P)), Z)
+        return ca.Function(f"hess_{kind}", [Z, lam, c, P], [H, grad])
 
     def advance(self, y, u, t0, h):
         """One step of the numeric state y under all coordinates u."""
@@ -556,9 +609,12 @@ class TwoPhase:
         t0s = ca.horzcat(ca.DM(np.arange(n1)).T * h1, tb + ca.DM(np.arange(n2)).T * h2)
         hs = ca.horzcat(ca.repmat(h1, 1, n1), ca.repmat(h2, 1, n2))
         ex_b = m.extras(Ys[:, n1 - 1])
+        is2 = ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T
         out = shooting(stage, m.y0, Ys, ca.repmat(xn, 1, N), t0s, hs,
-                       [tb, T, ex_b[IEX["chord"]], ca.DM(np.r_[np.zeros(n1), np.ones(n2)]).T,
-                        hand_release_Nm, ca.DM(m.p)], threads)
+                       [tb, T, ex_b[IEX["chord"]], is2, hand_release_Nm, ca.DM(m.p)], threads)
+        self.blocks = [Block("two_phase", m.y0, Ys, ca.repmat(xn, 1, N), t0s, hs,
+                             (tb, T, ex_b[IEX["chord"]]),
+                             ca.vertcat(is2, ca.DM(np.full((1, N), hand_release_Nm))))]
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.BEND, n1 - 1] = -np.inf  # the bend row against itself
@@ -568,12 +624,14 @@ class TwoPhase:
         g, lbg, ubg = _stack(path0[:m.controls_rows] + [(ex_b[IEX["chord_rate"]], 0, 0)] + term
                              + [(T - tb, 0.1, np.inf)])
         self.g = ca.vertcat(ca.vec(out), g)
+        self.tail = g  # (the rows after the steps, `block_hessian`)
         self.lbg = np.r_[LO.ravel(order="F"), lbg]
         self.ubg = np.r_[HI.ravel(order="F"), ubg]
         self.f = -height
         self.lbw = np.r_[np.full(21, -CONTROL_BOX), 0.2, 0.5, np.full(10 * N, -np.inf)]
         self.ubw = np.r_[np.full(21, CONTROL_BOX), 1.0, 1.5, np.full(10 * N, np.inf)]
         self.m, self.n1, self.n2, self.k, self.N = m, n1, n2, k, N
+        self.threads = threads
 
     def guess(self, xnodes, tb, T):
         ys, y = [], self.m.y0
@@ -623,8 +681,10 @@ class Grid:
         bb = -(c0 - c1) / dt + a * dt
         tb = ib * dt - bb / (2 * a)
         t0s = np.arange(N) * dt
-        out = shooting(stage, m.y0, Ys, ctl.stage_columns(xn, t0s), ca.DM(t0s).T,
-                       release_steps(n, dt, T), [tb, T, c1, ca.DM(m.p)], threads)
+        columns, hs = ctl.stage_columns(xn, t0s), release_steps(n, dt, T)
+        out = shooting(stage, m.y0, Ys, columns, ca.DM(t0s).T, hs, [tb, T, c1, ca.DM(m.p)],
+                       threads)
+        self.blocks = [Block("grid", m.y0, Ys, columns, ca.DM(t0s).T, hs, (tb, T, c1))]
         k = out.shape[0]
         LO, HI = np.tile(lo[:, None], (1, N)), np.tile(hi[:, None], (1, N))
         LO[k + self.NARROWED, :ib - 1], HI[k + self.NARROWED, :ib - 1] = -np.inf, np.inf
@@ -652,9 +712,10 @@ class Grid:
             # one, the torque there then continued from the knots before; the fine vault
             # is a reference for the height, the simulator has the last word)
             nominal = np.arange(Nf) * hf
-            outf = shooting(shadow, m.y0, Yf, ctl.stage_columns(xn, nominal), t0f,
-                            ca.horzcat(ca.DM(np.full(fine, hf)).T, ca.repmat(hw, 1, K)),
-                            [ca.DM(m.p)], threads)
+            columns_f = ctl.stage_columns(xn, nominal)
+            hsf = ca.horzcat(ca.DM(np.full(fine, hf)).T, ca.repmat(hw, 1, K))
+            outf = shooting(shadow, m.y0, Yf, columns_f, t0f, hsf, [ca.DM(m.p)], threads)
+            self.blocks.append(Block("shadow", m.y0, Yf, columns_f, t0f, hsf, ()))
             self.Nf, self.kf = Nf, outf.shape[0]
             LOf, HIf = np.tile(slo[:, None], (1, Nf)), np.tile(shi[:, None], (1, Nf))
             approach = min(Nf - 1, round(APPROACH_S / hf))
@@ -674,10 +735,12 @@ class Grid:
             tail += [(ru[i], -eps, eps) for i in range(rows.shape[0])]
         g, lbg, ubg = _stack(tail)
         self.g = ca.vertcat(*steps, g)
+        self.tail = g  # (the rows after the steps, `block_hessian`)
         self.lbg = np.r_[tuple(LO) + (lbg,)]
         self.ubg = np.r_[tuple(HI) + (ubg,)]
         self.f = -height
         self.m, self.n, self.ib, self.k, self.N = m, n, ib, k, N
+        self.threads = threads
         # Coordinates no step depends on (free knots after the release step): fixed at
         # their start (IPOPT then leaves them out), so that knots kept for later rounds
         # change nothing IPOPT sees, not even its barrier's average.
@@ -765,6 +828,97 @@ class Grid:
         Tf = float(w[at])
         move = int(Tf > self.ubw[at] - 1e-6) - int(Tf < self.lbw[at] + 1e-6)
         return Tf, max(0, self.fine + FINE_DIVISIONS * move)
+
+
+@dataclasses.dataclass(frozen=True)
+class Block:
+    """The steps of one stage in a transcription (`block_hessian`): its kind (a
+    `Model.stage`), the state before the first, the states Ys (10 × N), the control
+    columns and the steps' start times and lengths (1 × N), the narrowing's numbers
+    (tb, T, chord at the bend row; none for the fine vault) and the two-phase's
+    constants (phase, release hand bound; 2 × N)."""
+
+    kind: str
+    y0: np.ndarray
+    ys: object
+    columns: object
+    t0s: object
+    hs: object
+    narrowing: tuple
+    consts: object = None
+
+
+def block_hessian(pb, threads: int = 1):
+    """The Hessian of the Lagrangian σ f + λᵀ g of a transcription pb as IPOPT's
+    `hess_lag` (as `hessian`), summed from its steps' pieces: each step's rows are
+    functions of a few numbers z (`Model.block`: 20 for the defect, 17 for the path
+    rows, 21 for the fine vault's), whose dense Hessians H_k (one forward-over-reverse
+    product of the piece per number) give Σ J_kᵀ H_k J_k, J_k = ∂z_k/∂w; to that the
+    Hessian, by `coloured_hessian`, of σ f + λᵀ over the rows after the steps + μᵀ z(w)
+    over the numbers z not linear in w (the torques of the steps whose time or length
+    is a variable; the narrowing's max-bend time and chord at the bend row), μ their
+    gradients in the pieces. Where `hessian` colours the whole graph (61 products of
+    each step on a grid), this takes 20 of the defect, 17 of the cheaper path rows and
+    a colouring of a graph without the steps: 4× faster on a grid (notes)."""
+    import casadi as ca
+
+    m = pb.m
+    w = pb.w
+    nw = w.shape[0]
+    sigma, lam, p0 = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", pb.g.shape[0]), ca.MX.sym("p", 0)
+    P = ca.DM(m.p)
+    H1 = ca.MX(nw, nw)
+    curved, mus, grads = [], [], []  # μᵀ z(w) over the numbers z not linear in w
+
+    def add(expr, grad):
+        curved.append(expr)
+        mus.append(ca.MX.sym(f"mu{len(mus)}", expr.numel()))
+        grads.append(ca.vec(grad))
+
+    off = 0
+    for blk in pb.blocks:
+        N = blk.ys.shape[1]
+        k = m.stage(blk.kind)[1].size
+        L = ca.reshape(lam[off:off + k * N], k, N)
+        off += k * N
+        yprev = ca.horzcat(ca.DM(blk.y0), blk.ys[:, :-1])
+        t0s, hs = blk.t0s, blk.hs
+        taus = [_map(m.tq, N, threads)(blk.columns, t0s + f * hs, P) for f in (0.0, 0.5, 1.0)]
+        parts = [("defect", ca.vertcat(yprev, *taus, hs), L[:10, :], ca.DM(0, N))]
+        if blk.kind == "shadow":
+            parts.append(("shadow", ca.vertcat(yprev, blk.ys, hs), L[10:, :], ca.DM(0, N)))
+        else:
+            tb, T, cb = (ca.repmat(v, 1, N) for v in blk.narrowing)
+            consts = blk.consts if blk.consts is not None else ca.DM(0, N)
+            parts.append((blk.kind, ca.vertcat(blk.ys, taus[2], t0s + hs, tb, T, cb),
+                          L[10:, :], consts))
+        G = []
+        for kind, Z, Lk, C in parts:
+            nz = Z.shape[0]
+            Hk, Gk = _map(m.block(kind), N, threads)(Z, Lk, C, P)
+            J = ca.jacobian(ca.vec(Z), w)
+            H1 += ca.mtimes(J.T, ca.mtimes(ca.diagcat(*ca.horzsplit(Hk, nz)), J))
+            G.append(Gk)
+        # the steps whose time or length is a variable: their torques are not linear in w
+        sp = ca.jacobian_sparsity(ca.vec(ca.vertcat(t0s, hs)), w)
+        var = sorted({int(r) // 2 for r in sp.get_triplet()[0]})
+        if var:
+            tv = [m.tq(blk.columns[:, j], t0s[j] + f * hs[j], P) for j in var
+                  for f in (0.0, 0.5, 1.0)]
+            g_tau = G[0][10:19, var]
+            if blk.kind != "shadow":  # (the torques at the step's end: the path rows' too)
+                g_tau = ca.vertcat(g_tau[:6, :], g_tau[6:9, :] + G[1][10:13, var])
+            add(ca.vertcat(*tv), ca.vertcat(*[g_tau[3 * f:3 * f + 3, i] for i in range(len(var))
+                                              for f in range(3)]))
+        if blk.kind != "shadow":  # the max-bend time and the chord at the bend row
+            add(ca.vertcat(blk.narrowing[0], blk.narrowing[2]),
+                ca.vertcat(ca.sum2(G[1][14, :]), ca.sum2(G[1][16, :])))
+    lt = ca.MX.sym("lam_tail", pb.g.shape[0] - off)
+    rest = sigma * pb.f + ca.dot(lt, pb.tail) + sum(ca.dot(mu, z) for mu, z in zip(mus, curved))
+    h2 = coloured_hessian(rest, w, [sigma, lt, *mus])
+    hess = ca.triu(H1) + h2(w, sigma, lam[off:], *grads)
+    return ca.Function("nlp_hess_l", [w, p0, sigma, lam], [hess],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
 def _compiled(fn):
@@ -872,19 +1026,30 @@ def _ticker(nx, ng, on_iteration, deadline):
 
 def hessian(w, f, g):
     """The Hessian of the Lagrangian σ f + λᵀ g in w as IPOPT's `hess_lag` (inputs x, p,
-    σ, λ; its upper triangle), by forward-over-reverse products on the seeds of a star
-    colouring, each entry read where its colour is alone in its row (the direct
-    recovery of a star colouring, Gebremedhin, Manne & Pothen 2005). What CasADi builds
-    itself with its own colouring (`Sparsity.star_coloring`), which takes 2 s on a
-    grid and 21 s on an accuracy round's (the rows of the control coordinates, which
-    every step sees, are dense): `star_coloring2` gives the same number of colours in
-    0.02–0.3 s (the pattern, propagated through the graph, 0.04 and 1.4 s)."""
+    σ, λ; its upper triangle), from `coloured_hessian`. What CasADi builds itself with
+    its own colouring (`Sparsity.star_coloring`), which takes 2 s on a grid and 21 s on
+    an accuracy round's (the rows of the control coordinates, which every step sees, are
+    dense): `star_coloring2` gives the same number of colours in 0.02–0.3 s (the
+    pattern, propagated through the graph, 0.04 and 1.4 s). A transcription's own is
+    `block_hessian`."""
+    import casadi as ca
+
+    sigma, lam, p = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0]), ca.MX.sym("p", 0)
+    fn = coloured_hessian(sigma * f + ca.dot(lam, g), w, [sigma, lam])
+    return ca.Function("nlp_hess_l", [w, p, sigma, lam], [fn(w, sigma, lam)],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def coloured_hessian(e, w, params):
+    """The Hessian in w of the scalar e (an expression of w and the symbols params) as a
+    function (w, *params) → its upper triangle, by forward-over-reverse products on the
+    seeds of a star colouring, each entry read where its colour is alone in its row
+    (the direct recovery of a star colouring, Gebremedhin, Manne & Pothen 2005)."""
     import casadi as ca
 
     nx = w.shape[0]
-    sigma, lam, p = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0]), ca.MX.sym("p", 0)
-    grad = ca.gradient(sigma * f + ca.dot(lam, g), w)
-    pattern = ca.Function("grad", [w, sigma, lam], [grad]).sparsity_jac(0, 0)
+    grad = ca.gradient(e, w)
+    pattern = ca.Function("grad", [w, *params], [grad]).sparsity_jac(0, 0)
     seeds = pattern.star_coloring2()
     colours = seeds.size2()
     colour = np.empty(nx, dtype=int)
@@ -901,9 +1066,7 @@ def hessian(w, f, g):
     order = np.lexsort((i, j))  # column by column, as CasADi stores the nonzeros
     products = ca.vec(ca.jtimes(grad, w, ca.DM(seeds)))
     upper_sp = ca.Sparsity.triplet(nx, nx, i.tolist(), j.tolist())
-    hess = ca.MX(upper_sp, products[at[order].tolist()])
-    return ca.Function("nlp_hess_l", [w, p, sigma, lam], [hess],
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return ca.Function("coloured_hessian", [w, *params], [ca.MX(upper_sp, products[at[order].tolist()])])
 
 
 def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
@@ -924,7 +1087,7 @@ def solve_ipopt(job, pb, w0, max_iter, on_iteration, deadline, warm=None):
         args["lam_g0"], args["lam_x0"] = warm
     tick = _ticker(pb.w.shape[0], pb.g.shape[0], on_iteration, deadline)
     opts["iteration_callback"] = tick
-    opts["hess_lag"] = hessian(pb.w, pb.f, pb.g)
+    opts["hess_lag"] = block_hessian(pb, pb.threads)
     solver = ca.nlpsol("exact", "ipopt", {"x": pb.w, "f": pb.f, "g": pb.g}, opts)
     sol = solver(**args)
     w, g = np.array(sol["x"]).ravel(), np.array(sol["g"]).ravel()
