@@ -386,8 +386,9 @@ def test_a_spent_budget_returns_the_best_stage_so_far(vault):
 
 def test_a_start_begun_and_finished_apart_is_the_start_solved_whole(vault):
     """`solve_start` is `finish_start` of `begin_start`, the two parts in separate
-    calls (a pool runs them in any worker); a start finished as dropped keeps its
-    two-phase answer, stages and iterations, its message naming why."""
+    calls (a pool runs them in any worker), bit for bit, and so on two threads; a start
+    finished as dropped keeps its two-phase answer, stages and iterations, its message
+    naming why."""
     job, x, _, _ = vault
     few = job.replace_settings(direct_iterations=2 * FEW_ITERATIONS)
     whole = exact.solve_start(few, x)
@@ -396,6 +397,8 @@ def test_a_start_begun_and_finished_apart_is_the_start_solved_whole(vault):
     assert [st.name for st in begun.stages] == ["two-phase, hand to 200 N m"]
     apart = exact.finish_start(few, begun)
     assert apart.height_m == whole.height_m and np.array_equal(apart.x, whole.x)
+    two = exact.finish_start(few, begun, threads=2)  # (the cores a dropped start leaves)
+    assert np.array_equal(two.x, apart.x) and two.height_m == apart.height_m
     assert [st.iterations for st in apart.stages] == [st.iterations for st in whole.stages]
     stopped = exact.finish_start(few, begun, dropped="dropped: a reason")
     assert stopped.message.startswith("dropped: a reason (its answer: ")
