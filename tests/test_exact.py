@@ -535,9 +535,12 @@ def test_free_controls_are_a_setting_of_the_exact_direct_method(tmp_path):
 def test_a_free_controls_job_writes_torques_that_simulate_reproduces(tmp_path):
     """controls = "free": after the direct phase the free solve starts from the poly6
     vault (a search start's, 5.29 m, CMA-ES kept near it); result.json carries both heights, torques.json the free knots where they
-    are feasible, and `mjvault simulate` reproduces the height from that file. (The free
-    solve's first grid round from it takes 127 IPOPT iterations to its feasible answer
-    with `exact.hessian`: 60, the budget before, ended it outside, 7.80 m; 150.)"""
+    are feasible, and `mjvault simulate` reproduces the height from that file. (On
+    CasADi's virtual machine with `exact.block_hessian` the free solve's grid rounds walk
+    the bend row a row a round; within 500 IPOPT iterations, seven rounds, to a vault
+    converged at the step (9.3231 m, −0.36 mm at a quarter step); a budget of 150 cut its
+    third round, its best answer an optimum of the grid (2.1 m lower at a quarter step, so
+    the result was the poly6 vault), and 300 its fourth, at +0.70 mm.)"""
     from mjvault import cli
     from mjvault.optimize.search import optimize
 
@@ -547,7 +550,7 @@ def test_a_free_controls_job_writes_torques_that_simulate_reproduces(tmp_path):
         '[scenario]\nbase = "benchmark"\n\n[optimizer]\nworkers = 1\npopsize = 4\n'
         'restarts = 0\nseed_evaluations = 8\nscreen_evaluations = 8\nevaluations = 0\n'
         'sigma0 = 0.001\nmethod = "direct"\ndirect_derivatives = "exact"\ndirect_from = "search"\n'
-        'direct_starts = 1\ndirect_iterations = 150\ncontrols = "free"\n', encoding="utf-8")
+        'direct_starts = 1\ndirect_iterations = 500\ncontrols = "free"\n', encoding="utf-8")
     job = load_job(job_file)
     start = problem.node_basis(job).to_torques(x0)
     result = optimize(job, initial_torques=start)
