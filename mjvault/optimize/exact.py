@@ -411,13 +411,9 @@ class Model:
         tau = ca.SX.sym("tau", 9)
         h, t, tbs, Ts, cbs = (ca.SX.sym(n) for n in ("h", "t", "tb", "T", "cb"))
         consts = []
-        if kind == "defect":
-            ta, tb_, tc = tau[0:3], tau[3:6], tau[6:9]
-            k1 = self.F(yp, ta, p)
-            k2 = self.F(yp + 0.5 * h * k1, tb_, p)
-            k3 = self.F(yp + 0.5 * h * k2, tb_, p)
-            k4 = self.F(yp + h * k3, tc, p)
-            out = -(yp + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))  # (the defect's part)
+        if kind == "defect":  # (RK4 asks for the torques at t0, t0 + h/2 twice, t0 + h)
+            torques = iter([tau[0:3], tau[3:6], tau[3:6], tau[6:9]])
+            out = -rk4_step(lambda _t, yy: self.F(yy, next(torques), p), 0.0, yp, h)
             z = ca.vertcat(yp, tau, h)
         elif kind == "shadow":
             out = _stack(self._rows(kind, yp, y, ca.SX.zeros(3), None, h, None, None, None))[0]
