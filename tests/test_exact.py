@@ -394,6 +394,7 @@ def test_a_start_begun_and_finished_apart_is_the_start_solved_whole(vault):
     whole = exact.solve_start(few, x)
     begun = exact.begin_start(few, x)
     assert begun.ended is None and np.isfinite(begun.height_m)
+    assert begun.converged == whole.stages[0].converged
     assert [st.name for st in begun.stages] == ["two-phase, hand to 200 N m"]
     apart = exact.finish_start(few, begun)
     assert apart.height_m == whole.height_m and np.array_equal(apart.x, whole.x)
@@ -411,15 +412,17 @@ def test_a_start_begun_and_finished_apart_is_the_start_solved_whole(vault):
     assert "does not complete a vault" in exact.finish_start(few, nowhere).message
 
 
-def _begun(height, x):
-    return exact.Begun(np.zeros(21), np.asarray(x, dtype=float), height, 100, 1.0, [], [])
+def _begun(height, x, converged=True):
+    return exact.Begun(np.zeros(21), np.asarray(x, dtype=float), height, 100, 1.0, [], [],
+                       converged=converged)
 
 
 def test_the_direct_phase_drops_starts_far_below_or_at_another_starts_answer():
     """`exact.dropped`: a start more than DROP_BELOW below the highest two-phase answer
     goes no further, as does one at an answer of a start before it (height and
     coordinates both within their tolerances); one just inside either keeps going, as
-    does a start without a two-phase answer, which is no one's top either."""
+    does a start without a two-phase answer or with one IPOPT did not converge on, which
+    is no one's top either."""
     x = np.linspace(-1.0, 1.0, 21)
     top = 9.1
     far = top * (1 - exact.DROP_BELOW) - 1e-3
@@ -443,6 +446,9 @@ def test_the_direct_phase_drops_starts_far_below_or_at_another_starts_answer():
     assert exact.dropped([_begun(top, x), _begun(float("nan"), x)]) == [None, None]
     ended = dataclasses.replace(_begun(top, x), ended="the start does not complete a vault")
     assert exact.dropped([ended, _begun(far, x)]) == [None, None]
+    # (an answer IPOPT did not converge on is no evidence, for the start or against it)
+    assert exact.dropped([_begun(top, x), _begun(far, x - 1.0, converged=False)]) == [None, None]
+    assert exact.dropped([_begun(top, x, converged=False), _begun(far, x - 1.0)]) == [None, None]
 
 
 @pytest.mark.slow

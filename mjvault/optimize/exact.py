@@ -1298,6 +1298,7 @@ class Begun:
     stages: list
     answers: list  # as `_Solves.answers`, their records without the transcription
     ended: str | None = None  # why the start ends here (it does not vault), if it does
+    converged: bool = False  # whether IPOPT converged on the answer of height_m
 
 
 def begin_start(job, x0, *, on_iteration=None, threads: int = 1,
@@ -1309,7 +1310,7 @@ def begin_start(job, x0, *, on_iteration=None, threads: int = 1,
     dt = m.dt
     run = _Solves(job, m, on_iteration)
     x = np.asarray(x0, dtype=float)
-    height, ended = math.nan, None
+    height, ended, converged = math.nan, None, False
     try:
         _, _, tb, T, _ = vault_times(job, ctl.controls(x))
         hands = [s.direct_relax_hand_Nm] if s.direct_relax_hand_Nm else []
@@ -1326,13 +1327,13 @@ def begin_start(job, x0, *, on_iteration=None, threads: int = 1,
             if rec["released"]:
                 x = w[:21]
                 tb, T = pb.times(w)
-                height = rec["height_m"]
+                height, converged = rec["height_m"], rec["converged"]
     except ValueError as exc:  # the start does not vault
         ended = str(exc)
     answers = [(key, order, u, {**rec, "transcription": None})
                for key, order, u, rec in run.answers]
     return Begun(np.asarray(x0, dtype=float), np.asarray(x, dtype=float), height, run.left,
-                 time.perf_counter() - run.began, run.stages, answers, ended)
+                 time.perf_counter() - run.began, run.stages, answers, ended, converged)
 
 
 def finish_start(job, begun: Begun, *, on_iteration=None, threads: int = 1,
@@ -1363,10 +1364,13 @@ def dropped(begun: list[Begun]) -> list[str | None]:
     why (None: the start goes on): a start whose two-phase answer lies more than
     DROP_BELOW below the highest start's, or that is the answer of a start before it
     (heights within SAME_HEIGHT of each other, coordinates within SAME_COORDINATES).
-    Decided on the answers alone, so that the result does not depend on which start
-    finished first or on how many workers ran them."""
+    Only answers IPOPT converged on are compared: one where it stopped (seed 183's
+    second start: invalid numbers at its first iterate, the start's own 1.77 m vault)
+    says nothing of the start's basin. Decided on the answers alone, so that the result
+    does not depend on which start finished first or on how many workers ran them."""
     out: list[str | None] = [None] * len(begun)
-    heights = [bg.height_m if bg.ended is None else math.nan for bg in begun]
+    heights = [bg.height_m if bg.ended is None and bg.converged else math.nan
+               for bg in begun]
     finite = [h for h in heights if math.isfinite(h)]
     if len(finite) < 2:
         return out
