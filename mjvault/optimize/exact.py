@@ -120,6 +120,13 @@ SAME_COORDINATES = 0.05
 # step by step onto its grid, `Grid.warm`), with a small barrier: from the first
 # untuned start this took the rounds after the first from 303 to 123 iterations, to the
 # same answer (docs/notes/direct-method.md).
+# IPOPT's filter takes no trial point whose constraint violation (the 1-norm of the
+# rows) exceeds THETA_MAX_FACT times that of the stage's start (or 1): at IPOPT's
+# default of 1e4, seed 183's first grid round took a step to defects of 300 (the steps'
+# states far from the next node's), from where its restoration phase ran 250 iterations
+# at 2.2 s each to an infeasible answer; a trial point that far from the start's
+# dynamics is not a step of a Newton method, so its step is cut instead.
+THETA_MAX_FACT = 10.0
 WARM_START = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
               "warm_start_mult_bound_push": 1e-6}
 
@@ -971,7 +978,8 @@ def ipopt_options(max_iter, warm=False):
     """IPOPT's options of every solve of the exact method (warm: from multipliers)."""
     opts = {"ipopt.max_iter": max(int(max_iter), 0), "ipopt.print_level": 0,
             "print_time": False, "ipopt.tol": TOLERANCE, "ipopt.constr_viol_tol": TOLERANCE,
-            "ipopt.sb": "yes", "show_eval_warnings": False}
+            "ipopt.sb": "yes", "show_eval_warnings": False,
+            "ipopt.theta_max_fact": THETA_MAX_FACT}
     if warm:
         opts.update({f"ipopt.{k}": v for k, v in WARM_START.items()})
     return opts
