@@ -492,6 +492,21 @@ def test_a_benchmark_search_start_reaches_the_one_optimum():
 
 
 @pytest.mark.slow
+def test_a_start_whose_grid_round_stepped_far_from_its_dynamics_reaches_the_optimum():
+    """Seed 183's search vault (its first direct start): with IPOPT's default filter its
+    first grid round took a step to defects of 300 and ran 263 iterations of restoration
+    (584 s) to an infeasible answer, so the run ended at the search's 6.284 m; with trial
+    points kept within exact.THETA_MAX_FACT of the stage start's violation it reaches the
+    one optimum."""
+    x0 = np.array(json.loads(STARTS.read_text())["seed183-0"])
+    job = Job(settings=EXACT)
+    o = exact.solve_start(job, x0, threads=2)
+    assert o.feasible and o.max_violation <= constraints.FEASIBILITY_TOL
+    assert o.height_m == pytest.approx(9.1092360, abs=1e-6)
+    assert not any(st.name.startswith("grid") and st.iterations > 200 for st in o.stages)
+
+
+@pytest.mark.slow
 def test_an_optimum_of_the_grid_gives_way_to_one_converged_at_the_step():
     """Off the benchmark (an 80 kg vaulter, a sweep point) the grid rounds from the
     search's vault end at an optimum of the 10 ms grid (7.7981 m, +1.08 mm at a quarter
