@@ -116,17 +116,18 @@ DROP_BELOW = 0.10
 # grid rounds to the same answer (notes).
 SAME_HEIGHT = 1e-4
 SAME_COORDINATES = 0.05
+# IPOPT's filter takes no trial point whose constraint violation (its theta over the
+# rows) exceeds THETA_MAX_FACT times that of the stage's start (or 1): at IPOPT's
+# default of 1e4, seed 183's first grid round took a step to defects of 300 (a step's
+# state far from the next node's), from where it ran 263 iterations, 584 s, of
+# restoration to an infeasible answer; a trial point that far from the start's dynamics
+# is not a step a Newton method recovers from, so the step is cut instead (seeds
+# 181-200: every run at the optimum, the other runs' times unchanged; notes).
+THETA_MAX_FACT = 10.0
 # A grid round after the first starts from the multipliers of the round before (mapped
 # step by step onto its grid, `Grid.warm`), with a small barrier: from the first
 # untuned start this took the rounds after the first from 303 to 123 iterations, to the
 # same answer (docs/notes/direct-method.md).
-# IPOPT's filter takes no trial point whose constraint violation (the 1-norm of the
-# rows) exceeds THETA_MAX_FACT times that of the stage's start (or 1): at IPOPT's
-# default of 1e4, seed 183's first grid round took a step to defects of 300 (the steps'
-# states far from the next node's), from where its restoration phase ran 250 iterations
-# at 2.2 s each to an infeasible answer; a trial point that far from the start's
-# dynamics is not a step of a Newton method, so its step is cut instead.
-THETA_MAX_FACT = 10.0
 WARM_START = {"warm_start_init_point": "yes", "mu_init": 1e-4, "warm_start_bound_push": 1e-6,
               "warm_start_mult_bound_push": 1e-6}
 
