@@ -34,3 +34,19 @@ def test_on_a_terminal_one_line_is_updated_in_place():
     p.close("done")
     text = out.getvalue()
     assert "\r" in text and text.count("\n") <= 1 and "step 9" in text
+
+
+def test_work_past_its_plan_shows_no_time_left_as_unknown():
+    """An optimiser whose solver runs past its planned iterations raises the plan to the
+    work done: the display then says the time left is unknown, not zero."""
+    out = io.StringIO()
+    p = Progress(100, label="optimize", stream=out, terminal=False)
+    p.start -= 10.0
+    p.update(100, "free solve", kind="free")
+    assert p.eta_s(100) == float("inf") and p.eta_s(50) > 0.0
+    assert out.getvalue().rstrip().endswith("ETA ?"), out.getvalue()
+    bar = io.StringIO()
+    p = Progress(10, label="optimize", stream=bar, terminal=True)
+    p.update(10, "free solve")
+    assert "time left unknown" in bar.getvalue()
+    p.close()

@@ -27,7 +27,9 @@ class Progress:
     """Progress over `total` units of work (e.g. vaults), shown on `stream`.
 
     update(done, status): `done` units so far (absolute), `status` a short text; the
-    estimate of the time left is the whole's, at the rate so far. close() ends it.
+    estimate of the time left is the whole's, at the rate so far, and unknown ("?") once
+    the work done reaches the total before close() (the work outran its plan: a solver
+    past its planned iterations). close() ends it.
     """
 
     def __init__(self, total: float, *, label: str = "", stream=None, interval_s=PLAIN_INTERVAL_S,
@@ -52,7 +54,7 @@ class Progress:
 
     def eta_s(self, done: float) -> float:
         elapsed = time.perf_counter() - self.start
-        if done <= 0:
+        if done <= 0 or done >= self.total:
             return math.inf
         return elapsed * max(self.total - done, 0.0) / done
 
@@ -62,6 +64,8 @@ class Progress:
         if self._bar is not None:
             self._bar.total = self.total
             self._bar.n = done
+            if done >= self.total:  # tqdm would show no time left
+                status = f"{status} | past the plan, time left unknown"
             self._bar.set_postfix_str(status, refresh=False)
             self._bar.refresh()
             return
