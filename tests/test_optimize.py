@@ -1002,6 +1002,8 @@ def test_the_free_phase_progress_goes_on_from_where_the_direct_phase_ended(easy_
     counts = [s.evaluations for s in seen]
     assert counts == sorted(counts)  # the progress never goes back
     assert all(status.evaluations <= status.planned for status in seen)
+    # a free solve without an answer says so (its message), not "nan m (infeasible)"
+    assert "free controls done | no vault (not solved here)" in free[-1].line
 
 
 def test_the_second_direct_start_is_the_other_tracker_seeds_screen():

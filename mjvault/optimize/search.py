@@ -776,8 +776,10 @@ class _Search:
             max_violation=outcome.max_violation, wall_s=time.perf_counter() - self.t_start))
         if self.progress is not None:
             poly6 = "none feasible" if math.isnan(poly6_h) else f"{poly6_h:.3f} m"
-            self.tell("free", f"free controls done | {outcome.height_m:.3f} m "
-                      f"({'feasible' if outcome.feasible else 'infeasible'}) against poly6 "
+            answer = (f"{outcome.height_m:.3f} m "
+                      f"({'feasible' if outcome.feasible else 'infeasible'})"
+                      if math.isfinite(outcome.height_m) else f"no vault ({outcome.message})")
+            self.tell("free", f"free controls done | {answer} against poly6 "
                       f"{poly6}", before + max(done[0], FREE_PLAN_ITERATIONS)
                       * EXACT_ITERATION_VAULTS)
 
