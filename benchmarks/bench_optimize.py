@@ -105,6 +105,8 @@ def _near_final(result) -> tuple[int | None, float | None]:
     target = (1.0 - NEAR_FINAL) * result.height_m
     for row in result.history:
         h = row.best_height_m
+        if row.phase == "free" and math.isfinite(row.height_m):
+            h = row.height_m  # the free answer (feasible; best_height_m is the poly6 one)
         if math.isfinite(h) and h >= target:
             return row.evaluations, row.wall_s
     return None, None
