@@ -49,4 +49,5 @@ def test_work_past_its_plan_shows_no_time_left_as_unknown():
     p = Progress(10, label="optimize", stream=bar, terminal=True)
     p.update(10, "free solve")
     assert "time left unknown" in bar.getvalue()
-    p.close()
+    p.close()  # the line left on the terminal: the status, not a claim of overrun
+    assert "time left unknown" not in bar.getvalue().replace("\r", "\n").splitlines()[-1]

@@ -44,6 +44,7 @@ class Progress:
         is_tty = getattr(self.stream, "isatty", lambda: False)()
         self.terminal = is_tty if terminal is None else terminal
         self._bar = None
+        self._status = ""
         if self.terminal:
             from tqdm import tqdm
 
@@ -64,6 +65,7 @@ class Progress:
         if self._bar is not None:
             self._bar.total = self.total
             self._bar.n = done
+            self._status = status
             if done >= self.total:  # tqdm would show no time left
                 status = f"{status} | past the plan, time left unknown"
             self._bar.set_postfix_str(status, refresh=False)
@@ -81,8 +83,8 @@ class Progress:
     def close(self, status: str = ""):
         if self._bar is not None:
             self._bar.n = self.total
-            if status:
-                self._bar.set_postfix_str(status, refresh=False)
+            # (the last status as given: a run that ends on its plan is not past it)
+            self._bar.set_postfix_str(status or self._status, refresh=False)
             self._bar.close()
         elif status:
             print(f"{self.label} done | {status} | {_duration(time.perf_counter() - self.start)}",
