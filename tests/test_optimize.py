@@ -968,6 +968,47 @@ def test_the_progress_plan_holds_the_direct_solves_iteration_budget(easy_job_fil
     assert res.evaluations >= before[-1].evaluations  # history and result count vaults only
 
 
+def test_an_infeasible_result_is_the_least_violating_of_the_search_and_direct_answers(
+        monkeypatch):
+    """Where no vault is feasible, the result is the candidate that misses the constraints
+    least by single shooting: a direct answer just outside (a stored search start, 6.31 m,
+    0.048 outside) rather than the tiny search's least penalised vault, and the search's
+    vault where the direct answer misses more."""
+    from mjvault.optimize import direct
+    from mjvault.optimize.workers import Workers
+
+    stored = REPO / "docs" / "notes" / "data" / "exact-starts.json"
+    near = np.array(json.loads(stored.read_text(encoding="utf-8"))["seed52-1"])
+    answers = []
+
+    def fake_direct(self, starts, *, on_iterations=None, interval_s=2.0):
+        return [direct.Outcome(x, 6.0, 6.0, False, 0.05, 0.0, False, "not solved here", 1,
+                               0.0) for x in answers]
+
+    monkeypatch.setattr(Workers, "direct", fake_direct)
+    job = load_job(BENCHMARK_TOML).replace_settings(
+        starts=1, seed_evaluations=64, screen_evaluations=32, evaluations=64, popsize=8,
+        method="direct", direct_from="search", direct_starts=1, workers=1)
+    basis = problem.node_basis(job)
+
+    def violation(x):
+        torques = basis.to_torques(x)
+        return problem.score(job.scenario, problem.vault(job.scenario, torques),
+                             job.bounds).max_violation
+
+    answers[:] = [near]
+    res = optimize(job)
+    assert not res.feasible
+    assert res.max_violation == pytest.approx(violation(near), rel=1e-12)
+    np.testing.assert_allclose(basis.from_torques(res.torques), near, atol=1e-9)
+    far = np.clip(near * 1.5, -1.0, 1.0)  # a direct answer further outside
+    assert violation(far) > res.max_violation
+    answers[:] = [far]
+    alone = optimize(job)
+    assert not alone.feasible and alone.max_violation < violation(far)
+    assert alone.max_violation > res.max_violation
+
+
 def test_the_free_phase_progress_goes_on_from_where_the_direct_phase_ended(easy_job_file,
                                                                           monkeypatch):
     """The direct phase's progress counts solver iterations as vaults, the state one vault

@@ -273,6 +273,26 @@ def free_start(state: SearchState) -> np.ndarray | None:
     return state.run.best_x if state.run is not None else None
 
 
+def least_violating(job: Job, state: SearchState) -> np.ndarray | None:
+    """Where no vault is feasible, the result's node-basis point: of the search's best
+    vault (the least penalised) and the direct answers, the one whose largest normalised
+    violation by single shooting is least (the first on a tie); None without either.
+    A direct answer that ends a bound's hair outside says more of the point than the
+    search's vault, which can be one that straightens the pole at once (the 65 kg sweep
+    point: 5.92 m at 0.017 against the search's 1.96 m)."""
+    candidates = [state.run.best_x] if state.run is not None else []
+    candidates += [o.x for o in state.direct if o.x is not None and math.isfinite(o.height_m)]
+    basis = problem.node_basis(job)
+
+    def violation(x) -> float:
+        torques = basis.to_torques(np.asarray(x, dtype=float))
+        e = problem.score(job.scenario, problem.vault(job.scenario, torques), job.bounds)
+        return e.max_violation if math.isfinite(e.max_violation) else math.inf
+
+    scored = [(violation(x), k) for k, x in enumerate(candidates)]
+    return np.asarray(candidates[min(scored)[1]], dtype=float) if scored else None
+
+
 def penalised(e: problem.Evaluation, penalty_m: float, allowance: float = 0.0) -> float:
     """Objective for CMA-ES: −height + penalty × (Σ max(g, 0) − allowance)⁺ (m; lower is better)."""
     height = e.height_m if math.isfinite(e.height_m) else 0.0
@@ -790,10 +810,10 @@ class _Search:
         basis = problem.node_basis(job)
         if st.best_feasible_x is not None:
             x = st.best_feasible_x
-        elif st.run is not None:
-            x = st.run.best_x
         else:
-            x = basis.from_torques(st.seed_torques or Poly6Torques())
+            x = least_violating(job, st)
+            if x is None:
+                x = basis.from_torques(st.seed_torques or Poly6Torques())
         torques = basis.to_torques(x)
         knots = free_answer(job, st.free)
         if knots is not None:
