@@ -4,6 +4,7 @@ known (the brachistochrone)."""
 
 import dataclasses
 import json
+import types
 from pathlib import Path
 
 import numpy as np
@@ -692,3 +693,46 @@ def test_the_transcription_finds_the_brachistochrone():
     used = np.arange(knots) * BEAD_KNOT_S <= T  # knots inside the slide
     assert np.max(np.abs(th[used] - omega * np.arange(knots)[used] * BEAD_KNOT_S)) \
         <= BEAD_ANGLE_ATOL
+
+
+@pytest.mark.parametrize("iterations, rounds", [(0, 2), (3, exact.GRID_ROUNDS)])
+def test_grid_rounds_that_come_back_unmoved_to_the_grid_before_stop(monkeypatch, iterations,
+                                                                    rounds):
+    """Where a round leaves its start unmoved and its answer sends it back to the grid of
+    the round before, which sent it here, the rounds stop: from the same point that grid
+    repeats itself (a walk cycled between 104 and 105 steps at 0 iterations a round).
+    A round that moved goes on, to GRID_ROUNDS. Transcription and solver are stand-ins:
+    what is checked is the rounds' bookkeeping."""
+    grids = []
+
+    class StandIn:
+        def __init__(self, m, n, ib, threads=1, fine=None, pull=None):
+            self.m, self.n, self.ib = m, n, ib
+            grids.append(n)
+
+        def warm(self, before, rec):
+            return None
+
+        def guess(self, u, T):
+            return np.r_[u, T]
+
+        def split(self, w):
+            return w[:-1], float(w[-1])
+
+        def moves(self, w, g):
+            return (105 if self.n == 104 else 104), False  # the release at a step's end
+
+    record = {"iterations": iterations, "wall_s": 0.0, "height_m": 9.0, "feasible": True,
+              "converged": True, "released": True, "step_converged": True,
+              "max_violation": 0.0, "transcription_height_m": 9.0, "defect": 0.0,
+              "status": "Solve_Succeeded"}
+    chord = 2.0 + np.abs(np.arange(110) - 60.0)  # one dip, at row 60
+    controls = types.SimpleNamespace(dim=3, controls=lambda u: u)
+    monkeypatch.setattr(exact, "model", lambda *a: types.SimpleNamespace(controls=controls))
+    monkeypatch.setattr(exact, "Grid", StandIn)
+    monkeypatch.setattr(exact, "vault_times", lambda job, c: (104, 60, 0.6, 1.045, chord))
+    monkeypatch.setattr(exact, "solve_ipopt",
+                        lambda job, pb, w0, *a: (np.asarray(w0), None, dict(record)))
+    out, _ = exact.solve_free(Job(), example_torques())
+    assert grids == ([104, 105, 104, 105, 104, 105, 104, 105][:rounds])
+    assert out.feasible and out.height_m == 9.0

@@ -1187,6 +1187,7 @@ class _Solves:
         for branch in bend_rows(chord, BRANCH_M):
             ub, Tb, nb, ib = u, T, n, branch
             before = None  # the round before and its record
+            came_from = None  # the grid of the round before
             for _ in range(GRID_ROUNDS):
                 if self.spent() or not 2 <= ib <= nb - 1:
                     break
@@ -1202,7 +1203,12 @@ class _Solves:
                 ib_next = vault_times(job, m.controls.controls(ub))[1] if touching else ib
                 if (n_next, ib_next) == (nb, ib):
                     break
-                nb, ib = n_next, ib_next
+                if rec["iterations"] == 0 and (n_next, ib_next) == came_from:
+                    # Unmoved, its point is the answer of the grid before, which sent it
+                    # here: that grid again from there repeats it (the 68 kg walk cycled
+                    # between 104 and 105 steps, seven rounds of 0 iterations).
+                    break
+                came_from, nb, ib = (nb, ib), n_next, ib_next
 
     def accurate(self, threads, start=None):
         """Where the highest feasible answer's height is not converged at the step
