@@ -15,7 +15,8 @@ stages:
 3. rounds on the simulator's own grid (its steps, the last one of variable length to the
    release; the max-bend time the parabola vertex of `constraints.max_bend_time`, the
    row of the smallest chord sample fixed in a round) until the release step and that
-   row stop moving; from every dip of the chord within `BRANCH_M` of the smallest (the
+   row stop moving (or a round that left its start unmoved would go back to the grid
+   before); from every dip of the chord within `BRANCH_M` of the smallest (the
    narrowing may start at either, a choice no gradient sees), the best answer kept;
 4. where the highest feasible answer's height moves by 1 mm or more at a quarter step
    (an optimum of the 10 ms grid), accuracy rounds: grid rounds with the vault on the
