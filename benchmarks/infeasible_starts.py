@@ -150,10 +150,11 @@ def summary(names, records, wanted):
         best = min(solved, key=lambda r: r["max_violation"], default=None)
         least = "—" if best is None else f"{best['max_violation']:.4f} ({best['start']})"
         high = f"{max(r['height_m'] for r in feas):.4f}" if feas else "none"
-        p6 = [r for r in feas if r.get("poly6_feasible")]
-        p6 = (f"{len(p6)} of {len(feas)} feasible, highest "
+        ran = [r for r in feas if "poly6_feasible" in r]  # (none with --no-poly6)
+        p6 = [r for r in ran if r["poly6_feasible"]]
+        p6 = (f"{len(p6)} of {len(ran)} feasible, highest "
               f"{max(r['poly6_height_m'] for r in p6):.4f} m" if p6 else
-              f"none of {len(feas)} feasible" if feas else "—")
+              f"none of {len(ran)} feasible" if ran else "not run" if feas else "—")
         print(f"| {name} | {len(rs)} | {len(solved)} | {len(solved)}/{wanted} | {len(feas)} | "
               f"{high} | {least} | {sum(r['converged'] for r in solved)} | {p6} | "
               f"{sum(r['wall_s'] + r.get('poly6_wall_s', 0) for r in solved):.0f} |")
