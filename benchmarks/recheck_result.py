@@ -57,6 +57,13 @@ def main(argv: list[str]) -> int:
         print(f"run directory {missing[0]}: no result.json and trajectory.csv there",
               file=sys.stderr)
         return 2
+    for a in argv:
+        result = json.loads((Path(a) / "result.json").read_text(encoding="utf-8"))
+        if not isinstance(result.get("job"), dict) or "bounds" not in result["job"] \
+                or "constraints" not in result:
+            print(f"run directory {a}: result.json has no job bounds and constraints "
+                  "(not an `mjvault optimize` run)", file=sys.stderr)
+            return 2
     same = [recheck(Path(a)) for a in argv]  # every run printed, not only the first that differs
     return 0 if all(same) else 1
 
