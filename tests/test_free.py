@@ -146,6 +146,31 @@ def test_the_highest_free_benchmark_vault_is_feasible_and_converged_at_the_step(
     assert check.residual_fraction < STEP_CHECK_LEDGER_FRACTION
 
 
+# The highest poly6 benchmark vault known (docs/notes/direct-method.md, "A higher poly6
+# vault, from the free top"): the free top pulled into the poly6 subspace, then solved
+# as the poly6 job; its height as the solve and `mjvault simulate` gave it; 1e-9 m as
+# above. The benchmark job reaches 9.1092361 m from every seed, 0.232 m lower.
+HIGHEST_POLY6_BENCHMARK_M = 9.341335008295387
+BENCHMARK_JOB_OPTIMUM_M = 9.1092361
+
+
+def test_the_highest_poly6_benchmark_vault_is_feasible_and_converged_at_the_step():
+    """The stored poly6 vault RESULTS quotes as the poly6 top known: feasible under the
+    benchmark's bounds, at its height, above the job's optimum, converged at the step."""
+    from mjvault.core.controls import Poly6Torques
+
+    torques = Poly6Torques.from_json_dict(json.loads(
+        (NOTES_DATA / "benchmark-poly6-torques.json").read_text(encoding="utf-8")))
+    vault = problem.vault(BENCHMARK, torques)
+    ev = problem.score(BENCHMARK, vault, JOB.bounds)
+    assert vault.pole_released and ev.feasible, ev.max_violation
+    assert abs(ev.height_m - HIGHEST_POLY6_BENCHMARK_M) <= 1e-9
+    assert ev.height_m > BENCHMARK_JOB_OPTIMUM_M + 0.2
+    check = problem.check_step(BENCHMARK, torques)
+    assert abs(check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
+    assert check.residual_fraction < STEP_CHECK_LEDGER_FRACTION
+
+
 def test_the_free_solve_starts_from_the_least_violating_poly6_answer_where_none_is_feasible():
     # At a point where the poly6 job ends infeasible, free controls may still vault
     # feasibly (stiffness 2 772 N m², 65 kg): the free phase starts from the direct
