@@ -277,9 +277,10 @@ def least_violating(job: Job, state: SearchState) -> np.ndarray | None:
     """Where no vault is feasible, the result's node-basis point: of the search's best
     vault (the least penalised) and the direct answers, the one whose largest normalised
     violation by single shooting is least (the first on a tie); None without either.
-    A direct answer that ends a bound's hair outside says more of the point than the
-    search's vault, which can be one that straightens the pole at once (the 65 kg sweep
-    point: 5.92 m at 0.017 against the search's 1.96 m)."""
+    A direct answer near the bounds says more of the point than the search's vault,
+    which can be one that straightens the pole at once (the 65 kg sweep point: its
+    direct answers 5.63 and 7.55 m, the second 0.37 outside, where the result had been
+    the search's 1.96 m vault)."""
     candidates = [state.run.best_x] if state.run is not None else []
     candidates += [o.x for o in state.direct if o.x is not None and math.isfinite(o.height_m)]
     basis = problem.node_basis(job)
