@@ -26,8 +26,7 @@ from mjvault.optimize.constraints import Bounds
 RTOL = 1e-12
 
 
-def recheck(run: Path) -> bool:
-    result = json.loads((run / "result.json").read_text(encoding="utf-8"))
+def recheck(run: Path, result: dict) -> bool:
     with open(run / "trajectory.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     tr = {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
@@ -57,14 +56,16 @@ def main(argv: list[str]) -> int:
         print(f"run directory {missing[0]}: no result.json and trajectory.csv there",
               file=sys.stderr)
         return 2
-    for a in argv:
-        result = json.loads((Path(a) / "result.json").read_text(encoding="utf-8"))
+    results = {a: json.loads((Path(a) / "result.json").read_text(encoding="utf-8"))
+               for a in argv}
+    for a, result in results.items():
         if not isinstance(result.get("job"), dict) or "bounds" not in result["job"] \
                 or "constraints" not in result:
             print(f"run directory {a}: result.json has no job bounds and constraints "
                   "(not an `mjvault optimize` run)", file=sys.stderr)
             return 2
-    same = [recheck(Path(a)) for a in argv]  # every run printed, not only the first that differs
+    # every run printed, not only the first that differs
+    same = [recheck(Path(a), result) for a, result in results.items()]
     return 0 if all(same) else 1
 
 
