@@ -171,6 +171,38 @@ def test_the_highest_poly6_benchmark_vault_is_feasible_and_converged_at_the_step
     assert check.residual_fraction < STEP_CHECK_LEDGER_FRACTION
 
 
+# The free job's release at the benchmark (seed 1, 0.9937 s) and a knot: the window
+# `exact.solve_pulled` fits its last answer on.
+PULLED_FIT_UNTIL_S = 1.0436693164926143
+
+
+def test_a_poly6_solve_from_a_pulled_free_vault_reaches_the_highest_poly6_vault():
+    """`exact.poly6_from_free` from the benchmark's pull answer (free knots 0.0155 of the
+    bounds off the poly6 profiles, 9.3341 m; docs/notes/data/
+    benchmark-pulled-free-torques.json): the fit's coefficients with the free vault's
+    states walk to the highest poly6 vault known, converged at the step. Its accuracy
+    round starts on its answer's own bend row: on the simulator's smallest chord's row
+    (76, where the two rows' chords are equal) it missed the hand bound by 0.42 and the
+    answer was a lower vault (9.3230 m)."""
+    pytest.importorskip("casadi")
+    from mjvault.optimize import exact
+    from mjvault.optimize.job import load_job
+
+    job = load_job(NOTES_DATA.parents[2] / "optimize" / "benchmark.toml")
+    knots = free.NodeTorques.from_json_dict(json.loads(
+        (NOTES_DATA / "benchmark-pulled-free-torques.json").read_text(encoding="utf-8")))
+    space = free.FreeSpace(len(knots.hand), knots.step_s,
+                           problem.node_basis(job).scales_Nm)
+    m = exact.model(job.scenario, exact.Free(space), job.bounds)
+    out = exact.poly6_from_free(job, m, space.coordinates(knots), PULLED_FIT_UNTIL_S)
+    assert out.feasible and out.success, out.message
+    torques = problem.node_basis(job).to_torques(out.x)
+    check = problem.check_step(job.scenario, torques)
+    assert abs(check.height_change_m) < problem.STEP_CHECK_HEIGHT_M
+    # (IPOPT's tolerance: the stored vault is the same optimum, from another route)
+    assert abs(out.height_m - HIGHEST_POLY6_BENCHMARK_M) < 1e-6
+
+
 def test_the_free_solve_starts_from_the_least_violating_poly6_answer_where_none_is_feasible():
     # At a point where the poly6 job ends infeasible, free controls may still vault
     # feasibly (stiffness 2 772 N m², 65 kg): the free phase starts from the direct

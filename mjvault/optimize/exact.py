@@ -1180,36 +1180,49 @@ class _Solves:
             self.answers.append((key, -len(self.answers), w[:pb.m.controls.dim].copy(), rec))
         return w, g, rec
 
-    def grid(self, u, threads):
+    def grid(self, u, threads, rounds=None):
         """Grid rounds from the vault of coordinates u, one branch per dip of its chord
-        within BRANCH_M of the smallest."""
-        m, job = self.m, self.job
-        n, _, _, T, chord = vault_times(job, m.controls.controls(u))
+        within BRANCH_M of the smallest (`walk`; rounds: a branch's at most, GRID_ROUNDS
+        unless given)."""
+        n, _, _, T, chord = vault_times(self.job, self.m.controls.controls(u))
         for branch in bend_rows(chord, BRANCH_M):
-            ub, Tb, nb, ib = u, T, n, branch
-            before = None  # the round before and its record
-            came_from = None  # the grid of the round before
-            for _ in range(GRID_ROUNDS):
-                if self.spent() or not 2 <= ib <= nb - 1:
-                    break
-                pb = Grid(m, nb, ib, threads, pull=self.pull)
-                warm = None if before is None else pb.warm(*before)
-                w, g, rec = self.run(f"grid, {nb} steps, bend row {ib} (branch {branch})", pb,
-                                     pb.guess(ub, Tb), warm)
-                if not rec["released"]:
-                    break
-                before = (pb, rec)
-                ub, Tb = pb.split(w)
-                n_next, touching = pb.moves(w, g)
-                ib_next = vault_times(job, m.controls.controls(ub))[1] if touching else ib
-                if (n_next, ib_next) == (nb, ib):
-                    break
-                if rec["iterations"] == 0 and (n_next, ib_next) == came_from:
-                    # Unmoved, its point is the answer of the grid before, which sent it
-                    # here: that grid again from there repeats it (the 68 kg walk cycled
-                    # between 104 and 105 steps, seven rounds of 0 iterations).
-                    break
-                came_from, nb, ib = (nb, ib), n_next, ib_next
+            self.walk(u, T, n, branch, threads, rounds)
+
+    def walk(self, u, T, n, ib, threads, rounds=None, first=None):
+        """Grid rounds of one branch from the vault of coordinates u released at T, on n
+        steps with its bend row ib, each on the grid its answer's release step and bend
+        row move to, until they stop moving (or `rounds`, GRID_ROUNDS unless given).
+        first: (name, point) the first round starts from instead of u's own vault (the
+        states of another vault: `poly6_from_free`)."""
+        m = self.m
+        ub, Tb, nb, branch = u, T, n, ib
+        before = None  # the round before and its record
+        came_from = None  # the grid of the round before
+        for k in range(GRID_ROUNDS if rounds is None else rounds):
+            if self.spent() or not 2 <= ib <= nb - 1:
+                break
+            pb = Grid(m, nb, ib, threads, pull=self.pull)
+            warm = None if before is None else pb.warm(*before)
+            if k == 0 and first is not None:
+                name, w0 = f"{first[0]}, {nb} steps, bend row {ib}", first[1]
+            else:
+                name, w0 = f"grid, {nb} steps, bend row {ib} (branch {branch})", \
+                    pb.guess(ub, Tb)
+            w, g, rec = self.run(name, pb, w0, warm)
+            if not rec["released"]:
+                break
+            before = (pb, rec)
+            ub, Tb = pb.split(w)
+            n_next, touching = pb.moves(w, g)
+            ib_next = vault_times(self.job, m.controls.controls(ub))[1] if touching else ib
+            if (n_next, ib_next) == (nb, ib):
+                break
+            if rec["iterations"] == 0 and (n_next, ib_next) == came_from:
+                # Unmoved, its point is the answer of the grid before, which sent it
+                # here: that grid again from there repeats it (the 68 kg walk cycled
+                # between 104 and 105 steps, seven rounds of 0 iterations).
+                break
+            came_from, nb, ib = (nb, ib), n_next, ib_next
 
     def accurate(self, threads, start=None):
         """Where the highest feasible answer's height is not converged at the step
@@ -1239,6 +1252,12 @@ class _Solves:
             if vault.pole_released and ev.feasible and abs(step) < problem.STEP_CHECK_HEIGHT_M:
                 u, before = np.asarray(start, dtype=float), None
         n, ib, _, T, _ = vault_times(job, m.controls.controls(u))
+        if before is not None:
+            # The answer's own bend row, where its multipliers belong: at a grid optimum
+            # two rows' chords can be equal, and the simulator's smallest then the other
+            # (the benchmark's pulled poly6 vault: on row 76 the round's answer misses
+            # the hand bound by 0.42, on its own row 75 it is the 9.3413 m vault).
+            ib = before[0].ib
         hf = m.dt / FINE_DIVISIONS
         fine = problem.vault(job.scenario.replace(timestep_s=hf), m.controls.controls(u))
         if not fine.pole_released:
@@ -1448,12 +1467,20 @@ def solve_free(job, torques, *, step_s: float = free.STEP_S, on_iteration=None,
 
 # The continuation from free controls into the poly6 subspace (`solve_pulled`): the
 # knots' distance from the poly6 profiles bounded by these fractions of the start's, a
-# free-control solve (grid rounds) each, then the poly6 job solved from the last
-# answer's fit. A fit of a free optimum is no vault near it (at 65 kg the fits of two
-# 7.72 m free vaults vault to 1.73 m, 4.2 outside); the continuation moves the vault
-# with its torques. (At 2 772 N m² and 65 kg it ended 0.185 and 0.375 outside, where no
-# poly6 start reached a feasible vault either: docs/notes/sweep-points.md.)
-PULL_FACTORS = (0.5, 0.1, 0.03, 0.01, 0.003)
+# free-control solve each, then the poly6 job solved from the last answer
+# (`poly6_from_free`). A fit of a free optimum is no vault near it (at 65 kg the fits of
+# two 7.72 m free vaults vault to 1.73 m, 4.2 outside); the continuation moves the vault
+# with its torques. At the benchmark, from the free job's answer, these two factors end
+# at the highest poly6 vault known (9.3413 m), and so do three other schedules of two to
+# five factors (docs/notes/direct-method.md, "The pull as a phase of the job"). (At
+# 2 772 N m² and 65 kg the pull ended 0.185 and 0.136 outside, where no poly6 start
+# reached a feasible vault either: docs/notes/sweep-points.md.)
+PULL_FACTORS = (0.1, 0.01)
+# Grid rounds of each factor's free solve: one. Its answer is only the next one's start
+# and the poly6 solve's: at the benchmark the rounds walking the bend row took 31 and 78 s
+# of the two factors, one round 12 and 7 s, and the poly6 solve from that answer ends at
+# the 9.3413 m vault.
+PULL_ROUNDS = 1
 
 
 def pull_rows(space: free.FreeSpace, until_s: float) -> np.ndarray:
@@ -1472,19 +1499,20 @@ def pull_rows(space: free.FreeSpace, until_s: float) -> np.ndarray:
     return R
 
 
-def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, step_s: float = free.STEP_S,
-                 on_iteration=None, threads: int = 1, two_phase: bool = False):
+def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, rounds=PULL_ROUNDS,
+                 step_s: float = free.STEP_S, on_iteration=None, threads: int = 1,
+                 two_phase: bool | None = None):
     """The poly6 job's answer reached from a free-control vault by continuation: free
-    solves under `job` (grid rounds, `Grid`'s pull) with the knots' distance from the
-    poly6 profiles |R u| ≤ factor × the start's (`pull_rows`, the knots up to a knot
-    past the start's release), factor by factor, each from the answer before (its best:
-    feasible first, then the highest); then `solve_start` of poly6_job from the
-    least-squares poly6 fit of the last answer's knots, by grid rounds from it (with
-    two_phase, the two-phase stages first, as a search start's: those moved the 65 kg
-    point's fit off to the vault every poly6 start there reaches). Returns the poly6
-    `direct.Outcome` and one record a factor (the distance allowed and reached, height,
-    feasibility, the answer's knots; grid rounds only, so the heights are the job's
-    grid's, unchecked at a finer step)."""
+    solves under `job` (grid rounds, at most `rounds` a branch, `Grid`'s pull) with the
+    knots' distance from the poly6 profiles |R u| ≤ factor × the start's (`pull_rows`,
+    the knots up to a knot past the start's release), factor by factor, each from the
+    answer before (its best: feasible first, then the highest); then the poly6 job from
+    the last answer (`poly6_from_free`; with two_phase True or False, instead
+    `solve_start` from the least-squares fit of its knots, with or without the two-phase
+    stages: the fit's own vault is metres lower). Returns the poly6 `direct.Outcome` and
+    one record a factor (the distance allowed and reached, height, feasibility, the
+    answer's knots; grid rounds only, so the heights are the job's grid's, unchecked at a
+    finer step)."""
     r = problem.vault(job.scenario, torques)
     if not r.pole_released:
         message = f"the start does not complete a vault ({r.stop_reason})"
@@ -1503,7 +1531,7 @@ def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, step_s: float
         run.pull = (R, factor * start)
         before = len(run.answers)
         try:
-            run.grid(u, threads)
+            run.grid(u, threads, rounds)
         except ValueError:  # (the knots end before the release)
             break
         if len(run.answers) == before:
@@ -1514,7 +1542,39 @@ def solve_pulled(job, torques, poly6_job, *, factors=PULL_FACTORS, step_s: float
                      "feasible": bool(rec["feasible"]),
                      "max_violation": float(rec["max_violation"]),
                      "knot_step_s": space.step_s, "answer": [float(v) for v in u]})
-    fit = free.poly6_fit(space.controls(u), until_s=until)
-    out = solve_start(poly6_job, problem.node_basis(poly6_job).from_torques(fit),
-                      on_iteration=on_iteration, threads=threads, two_phase=two_phase)
+    if two_phase is None:
+        out = poly6_from_free(poly6_job, m, u, until, on_iteration=on_iteration,
+                              threads=threads)
+    else:
+        fit = free.poly6_fit(space.controls(u), until_s=until)
+        out = solve_start(poly6_job, problem.node_basis(poly6_job).from_torques(fit),
+                          on_iteration=on_iteration, threads=threads, two_phase=two_phase)
     return out, path
+
+
+def poly6_from_free(job, free_model: Model, u, until_s: float, *, on_iteration=None,
+                    threads: int = 1):
+    """The poly6 job's answer (`direct.Outcome`) from the free-control vault of
+    coordinates u (of `free_model`, its knots near a poly6's, as a pull's answer): the
+    first grid round on that vault's grid (release step, bend row) from the
+    least-squares poly6 fit of its knots up to until_s and the free vault's own states,
+    the defects then only the fit's; grid rounds on from its answer along that branch;
+    the accuracy rounds. Multiple shooting keeps the vault where the free one was: the
+    fit's own vault from the same knots is metres lower (the benchmark's pull answer of
+    9.3490 m: its fit 7.49 m, the fit's solve walking 40 rounds from there, 185 s; from
+    the states 9.2684 m at once and 9.3413 m in 20 s)."""
+    knots = free_model.controls.controls(u)
+    n, ib, _, T, _ = vault_times(job, knots)
+    states = Grid(free_model, n, ib).guess(u, T)[free_model.controls.dim:]
+    fit = free.poly6_fit(knots, until_s=until_s)
+    x = problem.node_basis(job).from_torques(fit)
+    m = model(job.scenario, Poly6(problem.node_basis(job)), job.bounds)
+    run = _Solves(job, m, on_iteration)
+    try:
+        run.walk(x, T, n, ib, threads, first=("grid from the free vault's states",
+                                              np.r_[x, states]))
+        start = run.answers[0][2] if run.answers else None  # the first round's
+        run.accurate(threads, start=start)
+    except ValueError as exc:
+        return run.outcome(str(exc))
+    return run.outcome()
