@@ -553,6 +553,19 @@ def test_free_controls_are_a_setting_of_the_exact_direct_method(tmp_path):
     assert "controls" not in Job().identity_dict()["optimizer"]
 
 
+def test_the_pull_is_a_setting_of_the_exact_direct_method_that_leaves_other_digests_alone():
+    with pytest.raises(ConfigError, match='optimizer.pull: true needs method = "direct"'):
+        Settings(pull=True)
+    with pytest.raises(ConfigError, match="optimizer.pull: must be true or false"):
+        Settings(method="direct", direct_derivatives="exact", pull=1)
+    base = Job().replace_settings(method="direct", direct_derivatives="exact")
+    assert "pull" not in base.identity_dict()["optimizer"]
+    pulled = base.replace_settings(pull=True)
+    # (the free solve's knot step matters once the free solve runs for poly6 jobs too)
+    assert {"pull", "free_step_s"} <= set(pulled.identity_dict()["optimizer"])
+    assert pulled.digest() != base.digest()
+
+
 @pytest.mark.slow
 def test_a_free_controls_job_writes_torques_that_simulate_reproduces(tmp_path):
     """controls = "free": after the direct phase the free solve starts from the poly6

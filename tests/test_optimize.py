@@ -1047,6 +1047,65 @@ def test_the_free_phase_progress_goes_on_from_where_the_direct_phase_ended(easy_
     assert "free controls done | no vault (not solved here)" in free[-1].line
 
 
+def test_the_pull_runs_after_the_free_solve_and_leaves_a_poly6_result_poly6(
+        easy_job_file, monkeypatch, tmp_path):
+    """pull = true: the free solve runs for a poly6 job too, the pull after it from its
+    answer; the progress goes on from the free phase's, result.json records the pull
+    (its path without knots), and the result stays a poly6 vault even where the free
+    answer would be the result of a free job."""
+    from mjvault.core.controls import Poly6Torques
+    from mjvault.io.rundir import write_optimization
+    from mjvault.optimize import direct, exact, free, search
+    from mjvault.optimize.workers import Workers
+
+    def nothing(iterations):
+        return direct.Outcome(None, math.nan, math.nan, False, math.inf, math.inf, False,
+                              "not solved here", iterations, 0.0)
+
+    def fake_direct(self, starts, *, on_iterations=None, interval_s=2.0):
+        on_iterations(10)
+        return [nothing(10)]
+
+    def fake_free(job, torques, *, step_s, on_iteration, threads):
+        for _ in range(250):  # over the free phase's plan
+            on_iteration(1)
+        return nothing(250), None
+
+    pulled = []
+
+    def fake_pull(job, torques, poly6_job, *, step_s, on_iteration, threads):
+        pulled.append(torques)
+        for _ in range(10):
+            on_iteration(1)
+        return nothing(10), [{"factor": 0.1, "height_m": 5.0, "answer": [0.0] * 6}]
+
+    knots = free.NodeTorques(0.05, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+    monkeypatch.setattr(Workers, "direct", fake_direct)
+    monkeypatch.setattr(exact, "solve_free", fake_free)
+    monkeypatch.setattr(exact, "solve_pulled", fake_pull)
+    monkeypatch.setattr(search, "free_answer", lambda job, free_solve: knots)
+    job = load_job(easy_job_file).replace_settings(
+        starts=1, method="direct", direct_from="search", direct_starts=1,
+        direct_derivatives="exact", pull=True)
+    seen = []
+    res = optimize(job, progress=seen.append)
+    assert pulled == [knots]  # from the free answer
+    phases = [s.phase for s in seen]
+    assert phases.index("free") < phases.index("pull")
+    free_end = max(s.evaluations for s in seen if s.phase == "free")
+    assert all(s.evaluations >= free_end for s in seen if s.phase == "pull")
+    counts = [s.evaluations for s in seen]
+    assert counts == sorted(counts)
+    assert all(status.evaluations <= status.planned for status in seen)
+    assert "pull done | poly6 no vault (not solved here)" in seen[-1].line
+    assert isinstance(res.torques, Poly6Torques)
+    write_optimization(tmp_path, job=job, result=res)
+    record = json.loads((tmp_path / "result.json").read_text(encoding="utf-8"))["pull"]
+    assert record["message"] == "not solved here"
+    assert record["path"] == [{"factor": 0.1, "height_m": 5.0}]
+    assert [row.phase for row in res.history][-1] == "pull"
+
+
 def test_the_second_direct_start_is_the_other_tracker_seeds_screen():
     """With direct_from = "search" the direct starts are the search's best vault, then
     the best vault of each other screened tracker seed (feasible, else least penalised),

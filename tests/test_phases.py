@@ -10,7 +10,7 @@ from mjvault.optimize.job import Settings
 from mjvault.optimize.phases import Ended, Phase, RunChoice, Transition, next_phase
 
 SETTINGS = Settings(starts=2, restarts=2)
-SEED, SCREEN, CMAES, SLSQP, DIRECT, FREE, DONE = Phase
+SEED, SCREEN, CMAES, SLSQP, DIRECT, FREE, PULL, DONE = Phase
 NEW, CURRENT, EXTENDED, BEST, RELAXED, FAILED = (
     RunChoice.NEW, RunChoice.CURRENT, RunChoice.EXTENDED, RunChoice.BEST_SCREEN,
     RunChoice.RELAXED, RunChoice.FAILED)
@@ -95,6 +95,19 @@ FREE_TABLE = {
 }
 
 
+# With pull = true the free solve runs for poly6 results too, and the pull follows it.
+PULL_SETTINGS = Settings(starts=2, restarts=2, method="direct", direct_derivatives="exact",
+                         pull=True)
+PULL_TABLE = {
+    "pull: the direct solves, then the free solve, poly6 controls all the same": (
+        Ended(DIRECT, starts_done=2, feasible=True), Transition(FREE, CURRENT)),
+    "pull: the free solve, then the pull": (
+        Ended(FREE, starts_done=2, feasible=True), Transition(PULL, CURRENT)),
+    "pull: done": (
+        Ended(PULL, starts_done=2, feasible=True), Transition(DONE, CURRENT)),
+}
+
+
 @pytest.mark.parametrize("ended, expected", TABLE.values(), ids=TABLE.keys())
 def test_transition(ended, expected):
     assert next_phase(ended, SETTINGS) == expected
@@ -110,8 +123,14 @@ def test_transition_with_free_controls(ended, expected):
     assert next_phase(ended, FREE_SETTINGS) == expected
 
 
+@pytest.mark.parametrize("ended, expected", PULL_TABLE.values(), ids=PULL_TABLE.keys())
+def test_transition_with_the_pull(ended, expected):
+    assert next_phase(ended, PULL_SETTINGS) == expected
+
+
 def test_the_table_reaches_every_phase_and_every_run():
-    rows = list(TABLE.values()) + list(DIRECT_TABLE.values()) + list(FREE_TABLE.values())
+    rows = (list(TABLE.values()) + list(DIRECT_TABLE.values()) + list(FREE_TABLE.values())
+            + list(PULL_TABLE.values()))
     outcomes = [t for _, t in rows]
     assert {t.phase for t in outcomes} == set(Phase)
     assert {t.run for t in outcomes} == set(RunChoice)

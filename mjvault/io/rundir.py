@@ -373,6 +373,18 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
             # (the result is the free answer where feasible and converged at the step)
             "chosen": not isinstance(result.torques, Poly6Torques),
             "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}
+    if getattr(result, "pull", ()):
+        # pull = true: the free answer pulled into poly6 (exact.solve_pulled), each
+        # factor's free answer (its distance from the poly6 profiles allowed and reached,
+        # on the job's grid) and the poly6 solve from the last.
+        outcome, path, seconds = result.pull
+        record["pull"] = {
+            "height_m": outcome.height_m, "feasible": outcome.feasible,
+            "max_violation": outcome.max_violation, "converged": outcome.success,
+            "message": outcome.message, "iterations": outcome.iterations,
+            "wall_s": seconds, "poly6_wall_s": outcome.wall_s,
+            "path": [dict(step) for step in path],
+            "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}
     if getattr(result, "searches", ()):
         # Each independent search (optimizer.searches > 1): its seed and own result;
         # the checkpoint of search k + 1 is in search-<k + 1>/ (the first's here).

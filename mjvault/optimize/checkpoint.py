@@ -14,7 +14,7 @@ from mjvault.io import atomic, rundir
 from mjvault.optimize.state import SearchState
 
 CHECKPOINT_FILE = rundir.CHECKPOINT_FILE
-CHECKPOINT_VERSION = 9
+CHECKPOINT_VERSION = 10
 
 
 class CheckpointError(ValueError):

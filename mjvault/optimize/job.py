@@ -109,6 +109,13 @@ class Settings:
     # poly6 format gives up (up to that); result.json gives both and the gap (`free`).
     controls: str = "poly6"
     free_step_s: float = 0.05
+    # After the free solve (run for controls = "poly6" too where this is true), its
+    # answer pulled into the poly6 subspace (mjvault.optimize.exact.solve_pulled): the
+    # poly6 vault it ends at competes with the direct phase's for the poly6 optimum
+    # (needs the exact direct method). The direct phase's starts all reach one optimum
+    # of the benchmark, a local one: the pull reaches a higher one
+    # (docs/notes/direct-method.md).
+    pull: bool = False
 
     @property
     def direct_from_search(self) -> bool:
@@ -144,9 +151,11 @@ class Settings:
             raise ConfigError("optimizer.direct_derivatives",
                               '"exact" needs casadi, which is not installed '
                               '(pip install "mjvault[ipopt]", or casadi itself)')
+        if not isinstance(self.pull, bool):
+            raise ConfigError("optimizer.pull", f"must be true or false, got {self.pull!r}")
         for f in dataclasses.fields(self):
             if f.name in ("method", "direct_solver", "direct_from", "direct_derivatives",
-                          "direct_tighten", "controls"):
+                          "direct_tighten", "controls", "pull"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
@@ -174,6 +183,9 @@ class Settings:
         if self.controls == "free" and not (self.method == "direct"
                                             and self.direct_derivatives == "exact"):
             raise ConfigError("optimizer.controls", '"free" needs method = "direct" with '
+                              'direct_derivatives = "exact"')
+        if self.pull and not (self.method == "direct" and self.direct_derivatives == "exact"):
+            raise ConfigError("optimizer.pull", 'true needs method = "direct" with '
                               'direct_derivatives = "exact"')
         for name in ("seed_sigma0", "sigma0", "basis_duration_s", "penalty_m", "free_step_s"):
             if getattr(self, name) <= 0:
@@ -222,9 +234,11 @@ class Job:
         if self.settings.direct_derivatives == "differences":
             d["optimizer"].pop("direct_derivatives")  # (added after searches)
             d["optimizer"].pop("direct_tighten")
-        if self.settings.controls == "poly6":
+        if self.settings.controls == "poly6" and not self.settings.pull:
             d["optimizer"].pop("controls")  # (added after direct_derivatives)
             d["optimizer"].pop("free_step_s")
+        if not self.settings.pull:
+            d["optimizer"].pop("pull")  # (added after controls)
         return d
 
     def digest(self, *, ignore=("workers",)) -> str:
@@ -279,7 +293,7 @@ def load_job(path) -> Job:
             raise ConfigError("optimizer.direct_derivatives",
                               f'"exact" {why}; use "differences" for this job', path=path)
     steps = settings.free_step_s / scenario.timestep_s
-    if settings.controls == "free" and abs(steps - round(steps)) > 1e-9:
+    if (settings.controls == "free" or settings.pull) and abs(steps - round(steps)) > 1e-9:
         raise ConfigError("optimizer.free_step_s",
                           f"must be a whole number of steps of scenario.timestep_s "
                           f"({scenario.timestep_s:g} s), got {settings.free_step_s:g}", path=path)

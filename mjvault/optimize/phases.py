@@ -10,7 +10,7 @@
     SCREEN of a further seed ─→ CMAES (it kept its vault) | SEED (it lost it) | SLSQP
                                  (it lost it and none is left: the first failed run)
     SLSQP → DONE, or → DIRECT → DONE with method = "direct" (→ FREE → DONE with
-                                 controls = "free")
+                                 controls = "free"; → FREE → PULL → DONE with pull)
 
 `next_phase(ended, settings)` says, when a phase has ended, which phase comes next and
 which CMA-ES run it works on. It reads only the facts in `Ended` (taken from the search
@@ -34,6 +34,7 @@ class Phase(enum.StrEnum):
     SLSQP = "slsqp"  # the polish, then the choice of the result
     DIRECT = "direct"  # direct multiple shooting from the polish's best results
     FREE = "free"  # free controls from the direct phase's poly6 optimum (`search.free_start`)
+    PULL = "pull"  # the free answer pulled into poly6 (`exact.solve_pulled`)
     DONE = "done"
 
 
@@ -104,8 +105,10 @@ def next_phase(ended: Ended, settings: Settings) -> Transition:
             return Transition(Phase.SLSQP, RunChoice.FAILED, remember_failed=first)
         case Phase.SLSQP if settings.method == "direct":
             return Transition(Phase.DIRECT, RunChoice.CURRENT)
-        case Phase.DIRECT if settings.controls == "free":
+        case Phase.DIRECT if settings.controls == "free" or settings.pull:
             return Transition(Phase.FREE, RunChoice.CURRENT)
-        case Phase.SLSQP | Phase.DIRECT | Phase.FREE:
+        case Phase.FREE if settings.pull:
+            return Transition(Phase.PULL, RunChoice.CURRENT)
+        case Phase.SLSQP | Phase.DIRECT | Phase.FREE | Phase.PULL:
             return Transition(Phase.DONE, RunChoice.CURRENT)
     raise ValueError(f"no phase follows {ended.phase!r}")

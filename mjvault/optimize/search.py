@@ -100,8 +100,10 @@ DIRECT_ITERATION_VAULTS = 50
 EXACT_ITERATION_VAULTS = 120
 EXACT_PLAN_ITERATIONS = 300
 # The free solve after the direct phase (controls = "free"): its grid rounds from the
-# poly6 optimum, planned at this many iterations.
+# poly6 optimum, planned at this many iterations; the pull after it (pull = true):
+# its free solves and the poly6 solve, at this many (the benchmark's: 130 and 160).
 FREE_PLAN_ITERATIONS = 200
+PULL_PLAN_ITERATIONS = 300
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,6 +132,10 @@ class OptimizeResult:
     # the free solve; the result is its answer where that is feasible and converged at
     # the step (`free_answer`; then torques is a free.NodeTorques).
     free: tuple = dataclasses.field(default=(), repr=False, compare=False)
+    # With pull: (outcome, path, seconds) of the pull from the free answer
+    # (`exact.solve_pulled`; the path's records without their knots); its poly6 vault is the result where it
+    # is the highest feasible one converged at the step.
+    pull: tuple = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
     def levels(self) -> levels.Levels:
@@ -178,8 +184,11 @@ def planned_evaluations(job: Job) -> int:
 
 
 def _free_budget(s) -> int:
-    """The free solve's plan, in vaults (0 without controls = "free")."""
-    return FREE_PLAN_ITERATIONS * EXACT_ITERATION_VAULTS if s.controls == "free" else 0
+    """The free solve's plan and the pull's, in vaults (0 without controls = "free" or
+    pull)."""
+    free_solve = s.controls == "free" or s.pull
+    return ((FREE_PLAN_ITERATIONS if free_solve else 0)
+            + (PULL_PLAN_ITERATIONS if s.pull else 0)) * EXACT_ITERATION_VAULTS
 
 
 def _polish_budget(s) -> int:
@@ -515,6 +524,9 @@ class _Search:
         if st.phase is Phase.FREE:
             self.run_free()
             return
+        if st.phase is Phase.PULL:
+            self.run_pull()
+            return
         self.run_cmaes()
         if st.phase is Phase.SEED:
             st.seed_torques = self.fit_seed()
@@ -804,6 +816,57 @@ class _Search:
                       f"{poly6}", before + max(done[0], FREE_PLAN_ITERATIONS)
                       * EXACT_ITERATION_VAULTS)
 
+    def run_pull(self) -> None:
+        """The free answer (`free_answer`: feasible, converged at the step) pulled into
+        the poly6 subspace (`exact.solve_pulled`, on the workers' threads in this
+        process); its poly6 vault, where feasible, competes with the best so far
+        (`select`: the highest converged at the step)."""
+        from mjvault.optimize import exact
+
+        job, s, st = self.job, self.job.settings, self.state
+        knots = free_answer(job, st.free)
+        if knots is None:  # no free vault to pull
+            return
+        free_done = st.free[0].iterations + len(st.free[0].stages)  # (its callbacks)
+        before = self.direct_shown() + max(free_done, FREE_PLAN_ITERATIONS) \
+            * EXACT_ITERATION_VAULTS  # (where the free phase's progress ended)
+        done = [0]
+
+        def tick(n):
+            done[0] += n
+            if self.progress is not None and done[0] % 5 == 0:
+                self.tell("pull", f"pull into poly6 | {done[0]} ipopt (exact) iterations | "
+                          f"best feasible {self.best_text()}",
+                          before + done[0] * EXACT_ITERATION_VAULTS)
+
+        t0 = time.perf_counter()
+        outcome, path = exact.solve_pulled(job, knots, job, step_s=s.free_step_s,
+                                           on_iteration=tick, threads=s.workers)
+        st.evaluations += 1
+        st.pull = (outcome, tuple({k: v for k, v in step.items() if k != "answer"}
+                                  for step in path), time.perf_counter() - t0)
+        best = self.best_height()
+        st.history.append(HistoryRow(
+            phase="pull", evaluations=st.evaluations, best_height_m=best,
+            height_m=outcome.height_m if outcome.feasible else math.nan,
+            max_violation=outcome.max_violation, wall_s=time.perf_counter() - self.t_start))
+        if outcome.x is not None and outcome.feasible:
+            found = [(outcome.height_m, outcome.x, outcome.max_violation)]
+            if st.best_feasible_x is not None:
+                found.append((st.best_feasible_h, st.best_feasible_x,
+                              st.best_feasible_violation))
+            self.select(found, outcome.height_m if math.isnan(best)
+                        else max(best, outcome.height_m))
+            if st.free:  # (the gap to the best poly6 vault)
+                st.free = (st.free[0], st.free[1], st.best_feasible_h)
+        if self.progress is not None:
+            answer = (f"{outcome.height_m:.3f} m "
+                      f"({'feasible' if outcome.feasible else 'infeasible'})"
+                      if math.isfinite(outcome.height_m) else f"no vault ({outcome.message})")
+            self.tell("pull", f"pull done | poly6 {answer} | best feasible "
+                      f"{self.best_text()}", before + max(done[0], PULL_PLAN_ITERATIONS)
+                      * EXACT_ITERATION_VAULTS)
+
     # --- the result ------------------------------------------------------------------
 
     def result(self) -> OptimizeResult:
@@ -816,7 +879,7 @@ class _Search:
             if x is None:
                 x = basis.from_torques(st.seed_torques or Poly6Torques())
         torques = basis.to_torques(x)
-        knots = free_answer(job, st.free)
+        knots = free_answer(job, st.free) if job.settings.controls == "free" else None
         if knots is not None:
             torques = knots
         vault = problem.vault(job.scenario, torques)
@@ -837,4 +900,5 @@ class _Search:
             polish_starts=st.polish_starts,
             direct=st.direct,
             free=st.free,
+            pull=st.pull,
         )

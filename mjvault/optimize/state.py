@@ -85,6 +85,9 @@ class SearchState:
     direct: tuple = ()  # the direct solves' outcomes (mjvault.optimize.direct.Outcome)
     # With controls = "free": (outcome, free.FreeSpace, poly6 height) of the free solve.
     free: tuple = ()
+    # With pull: (outcome, path, seconds) of `exact.solve_pulled` from the free answer
+    # (the path without its knots).
+    pull: tuple = ()
     evaluations: int = 0
     wall_s: float = 0.0
     history: list[HistoryRow] = dataclasses.field(default_factory=list)
