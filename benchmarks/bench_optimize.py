@@ -90,6 +90,8 @@ class Run:
     # solve's own wall (the run's wall less it: what the poly6 job would have taken).
     poly6_height_m: float | None = None
     free_wall_s: float | None = None
+    # pull = true: the pull's wall (the free solve before it and the poly6 solve in it).
+    pull_wall_s: float | None = None
 
 
 def _cpu_s() -> float:
@@ -118,13 +120,15 @@ def _run(label, job: Job, initial_torques=None, start=None) -> tuple[Run, object
     wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
     evals_1, wall_1 = _near_final(res)
     check = res.step_check
+    free_result = job.settings.controls == "free"  # (a poly6 job with pull solves it too)
     run = Run(label, job.settings.seed, res.feasible, res.height_m, res.release_time_s,
               res.apex_x_m, res.evaluations, wall, cpu, evals_1, wall_1,
               None if start is None else start.height_m,
               None if start is None else start.max_violation,
               1e3 * check.height_change_m, 100.0 * check.residual_fraction,
-              poly6_height_m=res.free[2] if res.free else None,
-              free_wall_s=res.free[0].wall_s if res.free else None)
+              poly6_height_m=res.free[2] if res.free and free_result else None,
+              free_wall_s=res.free[0].wall_s if res.free and free_result else None,
+              pull_wall_s=res.pull[2] if res.pull else None)
     return run, res
 
 
@@ -180,6 +184,8 @@ def _progress(run: Run):
     poly6 = ("" if run.poly6_height_m is None else
              f" (from the poly6 optimum {run.poly6_height_m:.7f} m; free solve "
              f"{run.free_wall_s:.1f} s)")
+    if run.pull_wall_s is not None:
+        poly6 += f" (pull {run.pull_wall_s:.1f} s)"
     print(f"{run.label}: {run.height_m:.7f} m, feasible {run.feasible}, {run.evaluations} "
           f"evaluations, {run.wall_s:.1f} s{poly6}", file=sys.stderr, flush=True)
 
@@ -218,6 +224,9 @@ def summary(runs: list[Run]) -> dict:
                         "gap_m_mean": mean - statistics.fmean(poly6),
                         "poly6_wall_s_mean": statistics.fmean(
                             r.wall_s - r.free_wall_s for r in ok if r.free_wall_s is not None)})
+        pulls = [r.pull_wall_s for r in ok if r.pull_wall_s is not None]
+        if pulls:
+            out["pull_wall_s_mean"] = statistics.fmean(pulls)
         out["step_converged"] = sum(
             abs(r.step_change_mm) < 1e3 * STEP_CHECK_HEIGHT_M
             and r.ledger_residual_pct <= 100.0 * STEP_CHECK_LEDGER_FRACTION for r in ok)
@@ -258,7 +267,9 @@ def summary_line(name, s):
                f"; from poly6 optima of {s['poly6_height_m_mean']:.4f} m (min "
                f"{s['poly6_height_m_min']:.4f}, max {s['poly6_height_m_max']:.4f}, spread "
                f"{100 * s['poly6_spread']:.2f} %, {s['poly6_wall_s_mean']:.1f} s wall without "
-               f"the free solve), a gap of {s['gap_m_mean']:.4f} m"))
+               f"the free solve), a gap of {s['gap_m_mean']:.4f} m")
+            + ("" if "pull_wall_s_mean" not in s else
+               f"; the pull {s['pull_wall_s_mean']:.1f} s of it"))
 
 
 def main():

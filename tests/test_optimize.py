@@ -593,10 +593,14 @@ def test_the_benchmark_job_is_the_single_shooting_one_solved_by_the_exact_direct
     assert single.settings.method == "single_shooting"
     assert bench.settings == dataclasses.replace(
         single.settings, starts=2, method="direct", direct_derivatives="exact",
-        direct_from="search", direct_starts=2, direct_relax_hand_Nm=200.0, direct_iterations=3000)
+        direct_from="search", direct_starts=2, direct_relax_hand_Nm=200.0, direct_iterations=3000,
+        pull=True)
     free = load_job(REPO / "optimize" / "benchmark_free.toml")
     assert free.scenario == bench.scenario and free.bounds == bench.bounds
-    assert free.settings == dataclasses.replace(bench.settings, controls="free")
+    assert free.settings == dataclasses.replace(bench.settings, controls="free", pull=False)
+    no_pull = load_job(REPO / "optimize" / "benchmark_no_pull.toml")
+    assert no_pull.scenario == bench.scenario and no_pull.bounds == bench.bounds
+    assert no_pull.settings == dataclasses.replace(bench.settings, pull=False)
 
 
 def test_hand_power_bounded_job_is_the_benchmark_with_a_hand_power_bound():
