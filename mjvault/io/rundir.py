@@ -321,6 +321,13 @@ def _cell(value) -> str:
     return repr(float(value))
 
 
+def _solve_record(outcome) -> dict:
+    """How one solve (a `direct.Outcome`) ended, for result.json."""
+    return {"height_m": outcome.height_m, "feasible": outcome.feasible,
+            "max_violation": outcome.max_violation, "converged": outcome.success,
+            "message": outcome.message, "iterations": outcome.iterations}
+
+
 def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | None = None):
     """Write an optimisation run: result.json, torques.json, trajectory.csv, history.csv.
 
@@ -359,12 +366,10 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
         # new one (mjvault.optimize.levels; expected_optima null while undefined).
         record["levels"] = result.levels.as_dict()
     if getattr(result, "free", ()):
-        # controls = "free": the free solve from the poly6 optimum, and the gap.
+        # controls = "free" (or pull): the free solve from the poly6 optimum, and the gap.
         outcome, space, poly6_height = result.free
         record["free"] = {
-            "height_m": outcome.height_m, "feasible": outcome.feasible,
-            "max_violation": outcome.max_violation, "converged": outcome.success,
-            "message": outcome.message, "iterations": outcome.iterations,
+            **_solve_record(outcome),
             "wall_s": outcome.wall_s,
             # (no space where the poly6 vault it started from did not release)
             "knots": None if space is None else space.knots,
@@ -379,9 +384,7 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
         # on the job's grid) and the poly6 solve from the last.
         outcome, path, seconds = result.pull
         record["pull"] = {
-            "height_m": outcome.height_m, "feasible": outcome.feasible,
-            "max_violation": outcome.max_violation, "converged": outcome.success,
-            "message": outcome.message, "iterations": outcome.iterations,
+            **_solve_record(outcome),
             "wall_s": seconds, "poly6_wall_s": outcome.wall_s,
             "path": [dict(step) for step in path],
             "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}

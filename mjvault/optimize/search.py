@@ -303,6 +303,13 @@ def least_violating(job: Job, state: SearchState) -> np.ndarray | None:
     return np.asarray(candidates[min(scored)[1]], dtype=float) if scored else None
 
 
+def _answer_text(outcome) -> str:
+    """A solve's answer for a progress line: its height and feasibility, or why none."""
+    if not math.isfinite(outcome.height_m):
+        return f"no vault ({outcome.message})"
+    return f"{outcome.height_m:.3f} m ({'feasible' if outcome.feasible else 'infeasible'})"
+
+
 def penalised(e: problem.Evaluation, penalty_m: float, allowance: float = 0.0) -> float:
     """Objective for CMA-ES: −height + penalty × (Σ max(g, 0) − allowance)⁺ (m; lower is better)."""
     height = e.height_m if math.isfinite(e.height_m) else 0.0
@@ -777,6 +784,20 @@ class _Search:
         iterations = max(_direct_plan_iterations(s) * n, ticks)
         return st.evaluations - n + iterations * _direct_iteration_vaults(s)
 
+    def ipopt_ticker(self, phase: str, what: str, before: int):
+        """An `on_iteration` callback counting IPOPT iterations (in `done[0]`) and telling
+        the progress every fifth, from `before` vaults on; returns (callback, done)."""
+        done = [0]
+
+        def tick(n):
+            done[0] += n
+            if self.progress is not None and done[0] % 5 == 0:
+                self.tell(phase, f"{what} | {done[0]} ipopt (exact) iterations | "
+                          f"best feasible {self.best_text()}",
+                          before + done[0] * EXACT_ITERATION_VAULTS)
+
+        return tick, done
+
     def run_free(self) -> None:
         """Free controls from the best poly6 vault (`free_start`; `exact.solve_free`, on
         the workers' threads in this process)."""
@@ -788,15 +809,7 @@ class _Search:
             return
         before = self.direct_shown()
         torques = problem.node_basis(job).to_torques(x)
-        done = [0]
-
-        def tick(n):
-            done[0] += n
-            if self.progress is not None and done[0] % 5 == 0:
-                self.tell("free", f"free controls | {done[0]} ipopt (exact) iterations | "
-                          f"best feasible {self.best_text()}",
-                          before + done[0] * EXACT_ITERATION_VAULTS)
-
+        tick, done = self.ipopt_ticker("free", "free controls", before)
         outcome, space = exact.solve_free(job, torques, step_s=s.free_step_s,
                                           on_iteration=tick, threads=s.workers)
         st.evaluations += 1
@@ -809,10 +822,7 @@ class _Search:
             max_violation=outcome.max_violation, wall_s=time.perf_counter() - self.t_start))
         if self.progress is not None:
             poly6 = "none feasible" if math.isnan(poly6_h) else f"{poly6_h:.3f} m"
-            answer = (f"{outcome.height_m:.3f} m "
-                      f"({'feasible' if outcome.feasible else 'infeasible'})"
-                      if math.isfinite(outcome.height_m) else f"no vault ({outcome.message})")
-            self.tell("free", f"free controls done | {answer} against poly6 "
+            self.tell("free", f"free controls done | {_answer_text(outcome)} against poly6 "
                       f"{poly6}", before + max(done[0], FREE_PLAN_ITERATIONS)
                       * EXACT_ITERATION_VAULTS)
 
@@ -830,15 +840,7 @@ class _Search:
         free_done = st.free[0].iterations + len(st.free[0].stages)  # (its callbacks)
         before = self.direct_shown() + max(free_done, FREE_PLAN_ITERATIONS) \
             * EXACT_ITERATION_VAULTS  # (where the free phase's progress ended)
-        done = [0]
-
-        def tick(n):
-            done[0] += n
-            if self.progress is not None and done[0] % 5 == 0:
-                self.tell("pull", f"pull into poly6 | {done[0]} ipopt (exact) iterations | "
-                          f"best feasible {self.best_text()}",
-                          before + done[0] * EXACT_ITERATION_VAULTS)
-
+        tick, done = self.ipopt_ticker("pull", "pull into poly6", before)
         t0 = time.perf_counter()
         outcome, path = exact.solve_pulled(job, knots, job, step_s=s.free_step_s,
                                            on_iteration=tick, threads=s.workers)
@@ -860,10 +862,7 @@ class _Search:
             if st.free:  # (the gap to the best poly6 vault)
                 st.free = (st.free[0], st.free[1], st.best_feasible_h)
         if self.progress is not None:
-            answer = (f"{outcome.height_m:.3f} m "
-                      f"({'feasible' if outcome.feasible else 'infeasible'})"
-                      if math.isfinite(outcome.height_m) else f"no vault ({outcome.message})")
-            self.tell("pull", f"pull done | poly6 {answer} | best feasible "
+            self.tell("pull", f"pull done | poly6 {_answer_text(outcome)} | best feasible "
                       f"{self.best_text()}", before + max(done[0], PULL_PLAN_ITERATIONS)
                       * EXACT_ITERATION_VAULTS)
 
