@@ -101,9 +101,9 @@ EXACT_ITERATION_VAULTS = 120
 EXACT_PLAN_ITERATIONS = 300
 # The free solve after the direct phase (controls = "free"): its grid rounds from the
 # poly6 optimum, planned at this many iterations; the pull after it (pull = true):
-# its free solves and the poly6 solve, at this many (the benchmark's: 130 and 160).
+# its free solves and the poly6 solve, at this many (the benchmark's: 181 and 192).
 FREE_PLAN_ITERATIONS = 200
-PULL_PLAN_ITERATIONS = 300
+PULL_PLAN_ITERATIONS = 400
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,8 +133,8 @@ class OptimizeResult:
     # the step (`free_answer`; then torques is a free.NodeTorques).
     free: tuple = dataclasses.field(default=(), repr=False, compare=False)
     # With pull: (outcome, path, seconds) of the pull from the free answer
-    # (`exact.solve_pulled`; the path's records without their knots); its poly6 vault is the result where it
-    # is the highest feasible one converged at the step.
+    # (`exact.solve_pulled`; the path's records without their knots); its poly6 vault
+    # is the result where it is the highest feasible one converged at the step.
     pull: tuple = dataclasses.field(default=(), repr=False, compare=False)
 
     @property
