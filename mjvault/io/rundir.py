@@ -385,7 +385,7 @@ def write_optimization(out_dir, *, job, result, start_torques: Poly6Torques | No
         outcome, path, seconds = result.pull
         record["pull"] = {
             **_solve_record(outcome),
-            "wall_s": seconds, "poly6_wall_s": outcome.wall_s,
+            "wall_s": seconds,  # (the whole pull; its poly6 solve's stages each have theirs)
             "path": [dict(step) for step in path],
             "stages": [dataclasses.asdict(stage) for stage in outcome.stages]}
     if getattr(result, "searches", ()):
