@@ -108,33 +108,24 @@ PULL_TABLE = {
 }
 
 
-@pytest.mark.parametrize("ended, expected", TABLE.values(), ids=TABLE.keys())
-def test_transition(ended, expected):
-    assert next_phase(ended, SETTINGS) == expected
+# Each table with the settings its transitions hold under.
+TABLES = ((SETTINGS, TABLE), (DIRECT_SETTINGS, DIRECT_TABLE), (FREE_SETTINGS, FREE_TABLE),
+          (PULL_SETTINGS, PULL_TABLE))
+CASES = [(settings, ended, expected, name) for settings, table in TABLES
+         for name, (ended, expected) in table.items()]
 
 
-@pytest.mark.parametrize("ended, expected", DIRECT_TABLE.values(), ids=DIRECT_TABLE.keys())
-def test_transition_of_the_direct_method(ended, expected):
-    assert next_phase(ended, DIRECT_SETTINGS) == expected
-
-
-@pytest.mark.parametrize("ended, expected", FREE_TABLE.values(), ids=FREE_TABLE.keys())
-def test_transition_with_free_controls(ended, expected):
-    assert next_phase(ended, FREE_SETTINGS) == expected
-
-
-@pytest.mark.parametrize("ended, expected", PULL_TABLE.values(), ids=PULL_TABLE.keys())
-def test_transition_with_the_pull(ended, expected):
-    assert next_phase(ended, PULL_SETTINGS) == expected
+@pytest.mark.parametrize("settings, ended, expected", [c[:3] for c in CASES],
+                         ids=[c[3] for c in CASES])
+def test_transition(settings, ended, expected):
+    assert next_phase(ended, settings) == expected
 
 
 def test_the_table_reaches_every_phase_and_every_run():
-    rows = (list(TABLE.values()) + list(DIRECT_TABLE.values()) + list(FREE_TABLE.values())
-            + list(PULL_TABLE.values()))
-    outcomes = [t for _, t in rows]
+    outcomes = [expected for _, _, expected, _ in CASES]
     assert {t.phase for t in outcomes} == set(Phase)
     assert {t.run for t in outcomes} == set(RunChoice)
-    assert {e.phase for e, _ in rows} == set(Phase) - {DONE}
+    assert {ended.phase for _, ended, _, _ in CASES} == set(Phase) - {DONE}
 
 
 def test_nothing_follows_done():
